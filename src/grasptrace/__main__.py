@@ -1,0 +1,3 @@
+from grasptrace.cli import entry
+
+entry()
