@@ -1,0 +1,303 @@
+"""Tests of grasptrace.registration (3DTM) on synthetic range images of known scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from grasptrace.elevation import difference_regions, elevation_map, fit_table_plane, largest_region
+from grasptrace.errors import ConfigError, GrasptraceError
+from grasptrace.registration import (
+    RegistrationConfig,
+    initial_poses,
+    localize,
+    localize_best,
+    lorentzian,
+    register,
+)
+from grasptrace.surface import oriented_points_from_mesh
+from grasptrace.transforms import invert_transform, make_transform, rot_x, rot_y, rot_z
+
+BOX = (0.10, 0.06, 0.04)
+CAMERA = np.array([0.35, -0.45, 0.65])
+
+
+# ---------------------------------------------------------------------------------------------
+# A small exact range renderer: table plane z = 0 plus meshes, rays through pixel centres.
+
+
+def _look_at(camera_W: np.ndarray, target_W: np.ndarray) -> np.ndarray:
+    z = target_W - camera_W
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    return make_transform(np.stack([x, np.cross(z, x), z], axis=1), camera_W)
+
+
+def _ray_depth(o: np.ndarray, d: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Nearest hit parameter of rays o + s d with triangles (Moller-Trumbore); inf if none."""
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    tvec = o - v0
+    qvec = np.cross(tvec, e1)
+    out = np.full(d.shape[0], np.inf)
+    for a in range(0, d.shape[0], 2048):  # chunks bound the (rays, faces) temporaries
+        dd = d[a : a + 2048]
+        pvec = np.cross(dd[:, None, :], e2[None])
+        det = np.einsum("rfi,fi->rf", pvec, e1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            u = np.einsum("rfi,fi->rf", pvec, tvec) * inv
+            v = np.einsum("ri,fi->rf", dd, qvec) * inv
+            s = np.einsum("fi,fi->f", e2, qvec)[None] * inv
+        hit = (np.abs(det) > 1e-14) & (u >= 0) & (v >= 0) & (u + v <= 1) & (s > 1e-9)
+        out[a : a + 2048] = np.where(hit, s, np.inf).min(axis=1)
+    return out
+
+
+def _render(meshes_W, camera=CAMERA, target=(0.0, 0.0, 0.0), size=(320, 240), f=420.0, noise=0.0,
+            outliers=0, rng=0):  # fmt: skip
+    """World points of a range image of the table z = 0 and the meshes (camera-z noise)."""
+    gen = np.random.default_rng(rng)
+    T_W_C = _look_at(np.asarray(camera, float), np.asarray(target, float))
+    w, h = size
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    d_C = np.stack([(u - w / 2) / f, (v - h / 2) / f, np.ones_like(u)], -1).reshape(-1, 3)
+    d_W = d_C @ T_W_C[:3, :3].T  # scaled so the ray parameter is the camera z
+    o = T_W_C[:3, 3]
+    with np.errstate(divide="ignore"):
+        s = -o[2] / d_W[:, 2]
+    depth = np.where(s > 0, s, np.inf)
+    for mesh in meshes_W:
+        vC = (mesh.vertices - o) @ T_W_C[:3, :3]
+        uu, vv = vC[:, 0] / vC[:, 2] * f + w / 2, vC[:, 1] / vC[:, 2] * f + h / 2
+        uf, vf = u.ravel(), v.ravel()
+        cand = np.flatnonzero(
+            (uf >= uu.min() - 1)
+            & (uf <= uu.max() + 1)
+            & (vf >= vv.min() - 1)
+            & (vf <= vv.max() + 1)
+        )
+        depth[cand] = np.minimum(depth[cand], _ray_depth(o, d_W[cand], mesh.triangles))
+    ok = np.isfinite(depth)
+    z = depth[ok] + noise * gen.standard_normal(ok.sum())
+    pts = o + d_W[ok] * z[:, None]
+    if outliers:
+        idx = gen.choice(pts.shape[0], outliers, replace=False)
+        pts[idx] += gen.uniform(-0.05, 0.05, (outliers, 3))
+    return pts
+
+
+def _posed(mesh: trimesh.Trimesh, T: np.ndarray) -> trimesh.Trimesh:
+    out = mesh.copy()
+    out.apply_transform(T)
+    return out
+
+
+def _box_errors(T_true: np.ndarray, T_est: np.ndarray) -> tuple[float, float]:
+    """Position error (m) and rotation error (deg) modulo the box's 180-degree symmetries."""
+    dT = invert_transform(T_true) @ T_est
+    syms = [np.eye(3), rot_x(np.pi), rot_y(np.pi), rot_z(np.pi)]
+    ang = min(Rotation.from_matrix(S.T @ dT[:3, :3]).magnitude() for S in syms)
+    return float(np.linalg.norm(dT[:3, 3])), float(np.degrees(ang))
+
+
+def _axis_error_deg(T_true: np.ndarray, T_est: np.ndarray) -> float:
+    """Angle (deg) between the objects' z axes, sign ignored (a cylinder's axis)."""
+    c = abs(T_true[:3, 2] @ T_est[:3, 2])
+    return float(np.degrees(np.arccos(min(c, 1.0))))
+
+
+@pytest.fixture(scope="module")
+def box_model():
+    return oriented_points_from_mesh(trimesh.creation.box(BOX))
+
+
+@pytest.fixture(scope="module")
+def cylinder_mesh():
+    return trimesh.creation.cylinder(radius=0.03, height=0.12, sections=48)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def test_lorentzian_values():
+    sigma = 0.002
+    np.testing.assert_allclose(lorentzian([0.0, sigma, 2 * sigma], sigma), np.log([1, 1.5, 3]))
+
+
+def test_register_recovers_box_pose_from_perturbed_starts(box_model):
+    T_true = make_transform(rot_z(0.4), [0.03, -0.02, BOX[2] / 2])
+    box_mesh = trimesh.creation.box(BOX)
+    pts = _render([_posed(box_mesh, T_true)], noise=0.001, outliers=300, rng=1)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        axis = rng.normal(size=3)
+        dR = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(20)).as_matrix()
+        T0 = make_transform(dR @ T_true[:3, :3], T_true[:3, 3] + rng.uniform(-0.02, 0.02, 3))
+        res = register(box_model, pts, T0, CAMERA)
+        dp, da = _box_errors(T_true, res.T_W_O)
+        assert dp < 0.0015 and da < 1.5
+        assert res.converged and res.warnings == ()
+        assert res.inlier_fraction > 0.85
+        assert 0.0004 < res.rms < 0.0012  # about the 1 mm sensor noise (inlier RMS)
+        assert res.sigma_final == RegistrationConfig().sigma_end
+
+
+def test_register_exact_data_gives_exact_pose(box_model):
+    T_true = make_transform(rot_z(-0.3), [0.0, 0.01, BOX[2] / 2])
+    pts = _render([_posed(trimesh.creation.box(BOX), T_true)], noise=0.0)
+    T0 = make_transform(rot_z(-0.2) @ rot_x(0.05), [0.005, 0.0, BOX[2] / 2 + 0.004])
+    res = register(box_model, pts, T0, CAMERA)
+    dp, da = _box_errors(T_true, res.T_W_O)
+    assert dp < 2e-4 and da < 0.1
+    assert res.rms < 1e-4
+
+
+def test_several_initial_poses_keep_the_best(box_model):
+    T_true = make_transform(rot_z(0.2), [0.0, 0.0, BOX[2] / 2])
+    pts = _render([_posed(trimesh.creation.box(BOX), T_true)], noise=0.001, rng=2)
+    wrong = make_transform(rot_x(np.pi / 2) @ rot_z(0.2), [0.0, 0.0, BOX[1] / 2])
+    near = make_transform(rot_z(0.3), [0.005, 0.0, BOX[2] / 2])
+    res = register(box_model, pts, np.stack([wrong, near]), CAMERA)
+    assert res.initial_index == 1
+    assert res.candidate_score.shape == (2,) and res.candidate_score[1] < res.candidate_score[0]
+    dp, da = _box_errors(T_true, res.T_W_O)
+    assert dp < 0.0015 and da < 1.5
+
+
+def test_localize_standing_cylinder_axis_and_position(cylinder_mesh):
+    model = oriented_points_from_mesh(cylinder_mesh)
+    T_true = make_transform(np.eye(3), [0.02, 0.03, 0.06])
+    pts = _render([_posed(cylinder_mesh, T_true)], noise=0.001, outliers=200, rng=3)
+    plane = fit_table_plane(pts, rng=0)
+    res = localize(model, pts, np.array([0.03, 0.02, 0.0]), CAMERA, plane)
+    assert res.converged
+    assert _axis_error_deg(T_true, res.T_W_O) < 1.5
+    assert np.linalg.norm(res.T_W_O[:3, 3] - T_true[:3, 3]) < 0.002
+
+
+def test_localize_box_on_its_side_picks_the_right_initial_pose(box_model):
+    # standing on its 10 x 4 cm face: the middle principal axis (6 cm) is vertical
+    T_true = make_transform(rot_z(0.5) @ rot_x(np.pi / 2), [-0.02, 0.01, BOX[1] / 2])
+    pts = _render([_posed(trimesh.creation.box(BOX), T_true)], noise=0.001, outliers=200, rng=4)
+    plane = fit_table_plane(pts, rng=0)
+    res = localize(box_model, pts, np.array([-0.015, 0.015, 0.0]), CAMERA, plane)
+    assert res.initial_index == 1  # principal axes by decreasing variance: 10, 6, 4 cm
+    assert res.converged
+    dp, da = _box_errors(T_true, res.T_W_O)
+    assert dp < 0.002 and da < 2.0
+
+
+def test_localize_without_table_plane_keeps_the_table(box_model):
+    T_true = make_transform(rot_z(-0.8), [0.01, 0.02, BOX[2] / 2])
+    pts = _render([_posed(trimesh.creation.box(BOX), T_true)], noise=0.001, rng=9)
+    res = localize(box_model, pts, np.array([0.015, 0.02, 0.0]), CAMERA)
+    dp, da = _box_errors(T_true, res.T_W_O)
+    assert res.converged and dp < 0.002 and da < 2.0
+
+
+def test_localize_cylinder_lying_on_its_side(cylinder_mesh):
+    model = oriented_points_from_mesh(cylinder_mesh)
+    T_true = make_transform(rot_z(-0.7) @ rot_y(np.pi / 2), [0.0, -0.01, 0.03])
+    pts = _render([_posed(cylinder_mesh, T_true)], noise=0.001, outliers=200, rng=5)
+    plane = fit_table_plane(pts, rng=0)
+    res = localize(model, pts, np.array([0.005, -0.005, 0.0]), CAMERA, plane)
+    assert res.initial_index != 0  # pose 0 stands the cylinder on its axis
+    assert res.converged
+    assert _axis_error_deg(T_true, res.T_W_O) < 2.0
+    assert np.linalg.norm(res.T_W_O[:3, 3] - T_true[:3, 3]) < 0.002
+
+
+def test_initial_poses_rest_on_the_table_at_the_gross_position(box_model):
+    g = np.array([0.1, -0.05, 0.02])
+    poses = initial_poses(box_model, g)
+    assert poses.shape == (3, 4, 4)
+    heights = [BOX[0] / 2, BOX[1] / 2, BOX[2] / 2]  # axis i vertical: half its extent up
+    for i, T in enumerate(poses):
+        p = box_model.points @ T[:3, :3].T + T[:3, 3]
+        assert p[:, 2].min() == pytest.approx(g[2], abs=1e-9)
+        np.testing.assert_allclose(p.mean(axis=0)[:2], g[:2], atol=1e-9)
+        # principal axes of sampled points: within a degree of the box's axes
+        assert abs(T[:3, :3] @ np.eye(3)[:, i] @ [0, 0, 1]) > np.cos(np.radians(1.0))
+        assert p[:, 2].max() - g[2] == pytest.approx(2 * heights[i], abs=1e-3)
+    # mutually orthogonal vertical axes: each pose puts a different object axis upward
+    ups = np.array([np.abs(T[:3, :3].T @ [0, 0, 1]) for T in poses])
+    np.testing.assert_allclose(ups, np.eye(3), atol=0.02)
+    assert len(initial_poses(box_model, g, yaw_offsets_deg=(0.0, 90.0))) == 6
+
+
+def test_model_that_fits_nowhere_is_reported(box_model):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.025)
+    pts = _render([_posed(sphere, make_transform(np.eye(3), [0.0, 0.0, 0.025]))], noise=0.001)
+    plane = fit_table_plane(pts, rng=0)
+    big = oriented_points_from_mesh(trimesh.creation.box((0.24, 0.16, 0.12)))
+    res = localize(big, pts, np.zeros(3), CAMERA, plane)
+    assert not res.converged
+    assert res.inlier_fraction < RegistrationConfig().min_inlier_fraction
+    assert any("rejected" in w or "failed" in w for w in res.warnings)
+    # nothing above the table near the gross position
+    res = localize(box_model, pts, np.array([0.2, 0.15, 0.0]), CAMERA, plane)
+    assert not res.converged and res.rms is None and res.iterations == 0
+    assert "failed" in res.warnings[0]
+    # register() started far from every range point
+    res = register(box_model, pts, make_transform(np.eye(3), [1.0, 1.0, 1.0]), CAMERA)
+    assert not res.converged and res.n_inliers == 0 and res.rms is None
+    assert res.warnings[0].startswith("3DTM failed: only 0 model points")
+
+
+def test_localize_best_chooses_the_right_model(box_model, cylinder_mesh):
+    cyl = oriented_points_from_mesh(cylinder_mesh)
+    T_true = make_transform(np.eye(3), [0.0, 0.0, 0.06])
+    pts = _render([_posed(cylinder_mesh, T_true)], noise=0.001, rng=6)
+    plane = fit_table_plane(pts, rng=0)
+    choice = localize_best({"box": box_model, "cylinder": cyl}, pts, np.zeros(3), CAMERA, plane)
+    assert choice.name == "cylinder"
+    assert choice.scores["cylinder"] > choice.scores["box"]
+    assert set(choice.results) == {"box", "cylinder"}
+    assert _axis_error_deg(T_true, choice.result.T_W_O) < 1.5
+
+
+def test_pipeline_from_elevation_difference(box_model):
+    """Before/after images -> gross position -> 3DTM pose."""
+    box_mesh = trimesh.creation.box(BOX)
+    T_before = make_transform(rot_z(0.3), [-0.04, 0.03, BOX[2] / 2])
+    T_after = make_transform(rot_z(-0.6), [0.08, -0.05, BOX[2] / 2])
+    before = _render([_posed(box_mesh, T_before)], noise=0.001, rng=7)
+    after = _render([_posed(box_mesh, T_after)], noise=0.001, rng=8)
+    plane = fit_table_plane(before, rng=0)
+    bounds = (-0.2, -0.15, 0.2, 0.15)
+    regions = difference_regions(
+        elevation_map(before, plane, bounds=bounds), elevation_map(after, plane, bounds=bounds)
+    )
+    taken, _ = largest_region(regions, "taken")
+    assert np.linalg.norm(taken.centroid_W[:2] - T_before[:2, 3]) < 0.01
+    res = localize(box_model, before, taken.centroid_W, CAMERA, plane)
+    dp, da = _box_errors(T_before, res.T_W_O)
+    assert res.converged and dp < 0.0015 and da < 1.5
+
+
+def test_bad_inputs_raise(box_model):
+    pts = np.random.default_rng(0).random((100, 3))
+    with pytest.raises(GrasptraceError, match="rigid"):
+        register(box_model, pts, np.diag([2.0, 1.0, 1.0, 1.0]), CAMERA)
+    with pytest.raises(GrasptraceError, match=r"\(4, 4\)"):
+        register(box_model, pts, np.eye(3), CAMERA)
+    with pytest.raises(GrasptraceError, match="camera_center_W"):
+        register(box_model, pts, np.eye(4), np.zeros(2))
+    with pytest.raises(GrasptraceError, match="none"):
+        register(box_model, np.full((4, 3), np.nan), np.eye(4), CAMERA)
+    with pytest.raises(ConfigError, match="sigma_end"):
+        RegistrationConfig(sigma_start=0.001, sigma_end=0.002)
+    with pytest.raises(ConfigError, match="selection"):
+        RegistrationConfig(selection="best")
+
+
+def test_non_finite_scene_points_are_dropped_with_a_warning(box_model):
+    T_true = make_transform(np.eye(3), [0.0, 0.0, BOX[2] / 2])
+    pts = _render([_posed(trimesh.creation.box(BOX), T_true)], noise=0.0)
+    pts = np.vstack([pts, np.full((5, 3), np.nan)])
+    res = register(box_model, pts, T_true, CAMERA)
+    assert res.warnings[0].startswith("5 non-finite")
+    assert _box_errors(T_true, res.T_W_O)[0] < 2e-4
