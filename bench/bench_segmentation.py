@@ -1,0 +1,130 @@
+"""Benchmark: segmentation and repetition on a 10-minute 100 Hz synthetic recording.
+
+Run: .venv/bin/python bench/bench_segmentation.py
+
+The recording comes from the synthetic task generator of tests/test_segmentation.py (minimum-jerk
+hand moves, fingertip aperture model, white sensor noise), not from grasptrace.simulate. Prints
+the median time of repeated runs of: compute_profiles (baseline), segment, detect_repetition,
+and the accuracy on that recording and on a Monte-Carlo set of shorter random tasks.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_segmentation import make_task  # noqa: E402
+
+from grasptrace.profiles import compute_profiles  # noqa: E402
+from grasptrace.repetition import detect_repetition  # noqa: E402
+from grasptrace.segmentation import segment  # noqa: E402
+
+
+def median_time(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
+
+
+def match_repetition(rep, truth):
+    tp, used, ferr, cyc = 0, set(), [], []
+    for iv in rep.intervals:
+        hits = [k for k, (s0, s1, _) in enumerate(truth) if iv.start < s1 and iv.end > s0]
+        hits = [k for k in hits if k not in used]
+        if hits:
+            s0, s1, f = truth[hits[0]]
+            used.add(hits[0])
+            tp += 1
+            ferr.append(abs(iv.frequency_hz - f) / f)
+            cyc.append(iv.cycles - f * (s1 - s0))
+    fp = len(rep.intervals) - tp
+    fn = len(truth) - tp
+    return tp, fp, fn, ferr, cyc
+
+
+def main():
+    rng = np.random.default_rng(2024)
+    task = make_task(rng, n_subtasks=36, screw=True)
+    t = task["t"]
+    print(
+        f"recording: {t[-1]:.1f} s at 100 Hz, {t.size} frames, {len(task['grasp_times'])} subtasks"
+    )
+
+    t_prof, prof = median_time(lambda: compute_profiles(t, task["tips_W"], task["origin_W"]), 20)
+    t_seg, seg = median_time(lambda: segment(prof), 20)
+    intervals = [s.manipulation for s in seg.subtasks]
+    t_rep, rep = median_time(lambda: detect_repetition(prof.t, prof.area, intervals), 3)
+    n_frames = rep.times.size
+    print(f"compute_profiles (baseline): median {t_prof * 1e3:.1f} ms (20 runs)")
+    print(f"segment:                     median {t_seg * 1e3:.1f} ms (20 runs)")
+    print(
+        f"detect_repetition:           median {t_rep * 1e3:.0f} ms (3 runs), {n_frames} transforms"
+    )
+
+    ok = seg.n == len(task["grasp_times"])
+    print(f"subtasks found {seg.n} / {len(task['grasp_times'])}")
+    if ok:
+        ge = np.abs(
+            [s.grasp_time - g for s, g in zip(seg.subtasks, task["grasp_times"], strict=False)]
+        )
+        re = np.abs(
+            [s.release_time - r for s, r in zip(seg.subtasks, task["release_times"], strict=False)]
+        )
+        print(f"grasp |error| median {np.median(ge):.3f} s, p90 {np.percentile(ge, 90):.3f} s")
+        print(f"release |error| median {np.median(re):.3f} s, p90 {np.percentile(re, 90):.3f} s")
+    tp, fp, fn, ferr, cyc = match_repetition(rep, task["repetitive"])
+    cyc = np.abs(cyc)
+    print(
+        f"repetition: tp {tp} fp {fp} fn {fn}, frequency error median {np.median(ferr):.3%}, "
+        f"cycles within +-1: {np.mean(cyc <= 1.0):.0%}"
+    )
+
+    # Monte-Carlo over random short tasks (N = 1..4, screwing, aborted reaches, held at end).
+    rng = np.random.default_rng(7)
+    trials, exact, errs = 200, 0, []
+    rtp = rfp = rfn = 0
+    rferr, rcyc = [], []
+    for _ in range(trials):
+        tk = make_task(
+            rng,
+            n_subtasks=int(rng.integers(1, 5)),
+            screw=bool(rng.random() < 0.3),
+            aborted_reach=bool(rng.random() < 0.2),
+            held_at_end=bool(rng.random() < 0.15),
+        )
+        pr = compute_profiles(tk["t"], tk["tips_W"], tk["origin_W"])
+        sg = segment(pr)
+        if sg.n == len(tk["grasp_times"]):
+            exact += 1
+            errs += [s.grasp_time - g for s, g in zip(sg.subtasks, tk["grasp_times"], strict=False)]
+            errs += [
+                s.release_time - r
+                for s, r in zip(sg.subtasks, tk["release_times"], strict=False)
+                if s.release_time is not None
+            ]
+        rp = detect_repetition(pr.t, pr.area, [s.manipulation for s in sg.subtasks])
+        a, b, c, fe, cy = match_repetition(rp, tk["repetitive"])
+        rtp, rfp, rfn = rtp + a, rfp + b, rfn + c
+        rferr += fe
+        rcyc += cy
+    errs = np.abs(errs)
+    f1 = 2 * rtp / max(2 * rtp + rfp + rfn, 1)
+    print(
+        f"Monte-Carlo {trials} tasks: exact count {exact / trials:.1%}; breakpoint |error| "
+        f"median {np.median(errs):.3f} s, p90 {np.percentile(errs, 90):.3f} s"
+    )
+    print(
+        f"Monte-Carlo repetition: tp {rtp} fp {rfp} fn {rfn} F1 {f1:.3f}; frequency error median "
+        f"{np.median(rferr):.2%}; cycles within +-1: {np.mean(np.abs(rcyc) <= 1):.0%}"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,350 @@
+"""Tests of grasptrace.segmentation on synthetic reach-grasp-transport-release tasks.
+
+The synthetic task (``make_task``) is a small kinematic stand-in for a demonstration: the hand
+origin follows minimum-jerk moves between stops, the fingertips open with an "aperture" a(t)
+(preshape during the approach, closing onto the object at the grasp, held during transport,
+opening at the release, relaxing during the depart), plus white sensor noise. The truth follows
+recording.md: the grasp time is when the hand has arrived *and* the fingers have closed, the
+release time when the fingers start to open. The benchmark reuses this generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasptrace.profiles import compute_profiles
+from grasptrace.segmentation import (
+    SegmentationConfig,
+    SegmentationError,
+    segment,
+    segment_arrays,
+)
+
+
+def min_jerk_keyframes(t: np.ndarray, kt, kv) -> np.ndarray:
+    """Minimum-jerk interpolation through keyframes ``kt`` (m,) with values ``kv`` (m, d)."""
+    kt = np.asarray(kt, dtype=float)
+    kv = np.asarray(kv, dtype=float)
+    if kv.ndim == 1:
+        kv = kv[:, None]
+    i = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, len(kt) - 2)
+    span = np.maximum(kt[i + 1] - kt[i], 1e-12)
+    s = np.clip((t - kt[i]) / span, 0.0, 1.0)[:, None]
+    h = 10 * s**3 - 15 * s**4 + 6 * s**5
+    return kv[i] + h * (kv[i + 1] - kv[i])
+
+
+def tips_from_aperture(a: np.ndarray) -> np.ndarray:
+    """Fingertips in the hand frame for aperture a in [0, 1]: (n, 5, 3), metres."""
+    n = a.size
+    tips = np.empty((n, 5, 3))
+    ys = np.array([0.03, 0.01, -0.01, -0.03])
+    tips[:, 1:, 0] = (0.07 + 0.04 * a)[:, None] - np.abs(ys)[None, :] * 0.3
+    tips[:, 1:, 1] = ys[None, :] * (0.6 + 0.6 * a)[:, None]
+    tips[:, 1:, 2] = -0.03 * (1.0 - a)[:, None]
+    tips[:, 0, 0] = 0.04 + 0.02 * a
+    tips[:, 0, 1] = 0.035
+    tips[:, 0, 2] = -0.02 - 0.07 * a
+    return tips
+
+
+def make_task(
+    rng: np.random.Generator,
+    n_subtasks: int = 1,
+    rate_hz: float = 100.0,
+    tip_noise: float = 0.002,
+    origin_noise: float = 0.003,
+    screw: bool = False,
+    aborted_reach: bool = False,
+    held_at_end: bool = False,
+    rest_at_end: bool = True,
+) -> dict:
+    """Synthetic N-task. Returns t, tips_W, origin_W, grasp_times, release_times, repetitive."""
+    kt_p, kv_p = [0.0], [np.zeros(3)]  # hand origin keyframes
+    kt_a, kv_a = [0.0], [0.5]  # aperture keyframes
+    reps = []
+    screw_terms = []  # (t0, t1, freq, amp)
+    grasps, releases = [], []
+    tc = rng.uniform(0.8, 1.5)
+    pos = np.zeros(3)
+    a_now = 0.5
+
+    def hold(until):
+        kt_p.append(until)
+        kv_p.append(kv_p[-1])
+
+    def move(dur, target):
+        kt_p.append(kt_p[-1] + dur)
+        kv_p.append(np.asarray(target, dtype=float))
+
+    def aper(time, value):
+        kt_a.append(time)
+        kv_a.append(value)
+
+    hold(tc)
+    aper(tc, a_now)
+    for k in range(n_subtasks):
+        obj = pos + np.array([rng.uniform(0.25, 0.45), rng.uniform(-0.2, 0.2), -0.1])
+        t0 = kt_p[-1]
+        if aborted_reach and k == 0:
+            decoy = pos + np.array([0.2, -0.25, -0.05])
+            ta = rng.uniform(0.7, 1.0)
+            move(ta, decoy)
+            aper(t0 + 0.6 * ta, 0.95)
+            hold(kt_p[-1] + rng.uniform(0.4, 0.8))
+            aper(kt_p[-1], 0.95)
+            t0 = kt_p[-1]
+        ta = rng.uniform(0.8, 1.5)
+        move(ta, obj)
+        a_obj = rng.uniform(0.15, 0.45)
+        a_max = rng.uniform(0.85, 1.0)
+        t_open = t0 + rng.uniform(0.5, 0.65) * ta
+        if kt_a[-1] < t_open - 0.05:
+            aper(t_open, a_max)
+        delay = rng.uniform(-0.1, 0.3)
+        t_closed = t0 + ta + delay
+        aper(t_closed, a_obj)
+        tg = max(t0 + ta, t_closed)
+        grasps.append(tg)
+        hold(tg + rng.uniform(0.2, 0.6))
+        place = kv_p[-1] + np.array([rng.uniform(-0.1, 0.1), rng.uniform(0.15, 0.35), 0.0])
+        move(rng.uniform(0.8, 1.8), place)
+        if held_at_end and k == n_subtasks - 1:
+            hold(kt_p[-1] + rng.uniform(1.0, 2.0))
+            break
+        t_arr = kt_p[-1]
+        if screw:
+            s0 = t_arr + rng.uniform(0.3, 0.6)
+            dur = rng.uniform(8.0, 14.0)
+            f = rng.uniform(0.3, 1.5)
+            amp = rng.uniform(0.08, 0.15)
+            screw_terms.append((s0, s0 + dur, f, amp))
+            reps.append((s0, s0 + dur, f))
+            t_arr = s0 + dur
+        tr = t_arr + rng.uniform(0.2, 0.6)
+        hold(tr)
+        aper(tr, a_obj)
+        t_o = rng.uniform(0.4, 0.8)
+        a_rel = rng.uniform(0.8, 1.0)
+        aper(tr + t_o, a_rel)
+        releases.append(tr)
+        td = tr + rng.uniform(0.2, 0.5)
+        hold(td)
+        dd = rng.uniform(0.8, 1.5)
+        rest = kv_p[-1] + np.array([rng.uniform(-0.35, -0.2), rng.uniform(-0.15, 0.15), 0.1])
+        move(dd, rest)
+        a_rest = rng.uniform(0.55, 0.7)
+        if kt_a[-1] < td + 0.3 * dd:
+            aper(td + 0.3 * dd, a_rel)
+        aper(td + dd, a_rest)
+        pos = rest
+        if k < n_subtasks - 1 or rest_at_end:
+            hold(kt_p[-1] + rng.uniform(0.3, 1.2))
+            aper(kt_p[-1], a_rest)
+    t_end = max(kt_p[-1], kt_a[-1]) + 0.5
+    n = int(np.floor(t_end * rate_hz)) + 1
+    t = np.arange(n) / rate_hz
+    kt_p.append(t_end)
+    kv_p.append(kv_p[-1])
+    kt_a.append(t_end)
+    kv_a.append(kv_a[-1])
+    origin = min_jerk_keyframes(t, kt_p, np.array(kv_p))
+    a = min_jerk_keyframes(t, kt_a, np.array(kv_a))[:, 0]
+    for s0, s1, f, amp in screw_terms:
+        inside = (t >= s0) & (t <= s1)
+        # Aperture oscillates (squeeze and turn), amplitude varying by +-30 %.
+        env = 1.0 + 0.3 * np.sin(2 * np.pi * 0.07 * (t - s0))
+        a = a + np.where(inside, amp * env * np.sin(2 * np.pi * f * (t - s0)), 0.0)
+        origin = origin + np.where(inside, 0.004 * np.sin(2 * np.pi * f * (t - s0)), 0.0)[:, None]
+    tips_H = tips_from_aperture(a)
+    yaw = 0.3 * np.sin(2 * np.pi * 0.05 * t)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((n, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    tips_W = origin[:, None, :] + np.einsum("nij,nkj->nki", R, tips_H)
+    tips_W = tips_W + rng.normal(0.0, tip_noise, tips_W.shape)
+    origin_n = origin + rng.normal(0.0, origin_noise, origin.shape)
+    return {
+        "t": t,
+        "tips_W": tips_W,
+        "origin_W": origin_n,
+        "grasp_times": np.array(grasps),
+        "release_times": np.array(releases),
+        "repetitive": reps,
+        "aperture": a,
+    }
+
+
+def run(task: dict, config: SegmentationConfig | None = None):
+    prof = compute_profiles(task["t"], task["tips_W"], task["origin_W"])
+    return segment(prof, SegmentationConfig() if config is None else config)
+
+
+def _check(seg, task, tol=0.1):
+    assert seg.n == len(task["grasp_times"])
+    for s, g in zip(seg.subtasks, task["grasp_times"], strict=False):
+        assert abs(s.grasp_time - g) < tol
+    for s, r in zip(seg.subtasks, task["release_times"], strict=False):
+        assert s.release_time is not None and abs(s.release_time - r) < tol
+
+
+def test_one_task_breakpoints_and_phases():
+    task = make_task(np.random.default_rng(1), n_subtasks=1)
+    seg = run(task)
+    _check(seg, task)
+    (s,) = seg.subtasks
+    t = task["t"]
+    assert s.pregrasp == (t[0], s.grasp_time)
+    assert s.manipulation == (s.grasp_time, s.release_time)
+    assert s.depart == (s.release_time, t[-1])
+    assert t[s.grasp_index] == s.grasp_time and t[s.release_index] == s.release_time
+    assert s.grasp_index <= s.grasp_frame_index <= s.grasp_index + 100
+    # The fingers relaxing at rest after the depart are rejected as a grasp, and say so.
+    assert not any("still held" in w or "no grasp" in w for w in seg.warnings)
+
+
+@pytest.mark.parametrize("n_subtasks", [2, 3, 5])
+def test_n_tasks(n_subtasks):
+    task = make_task(np.random.default_rng(10 + n_subtasks), n_subtasks=n_subtasks)
+    seg = run(task)
+    _check(seg, task)
+    subs = seg.subtasks
+    assert [s.index for s in subs] == list(range(n_subtasks))
+    for a, b in zip(subs[:-1], subs[1:], strict=False):
+        assert a.depart is None
+        assert b.pregrasp == (a.release_time, b.grasp_time)
+    assert subs[-1].depart is not None
+
+
+def test_aborted_reach_is_merged_into_the_next_pregrasp():
+    task = make_task(np.random.default_rng(3), n_subtasks=2, aborted_reach=True)
+    seg = run(task)
+    _check(seg, task)
+    assert seg.subtasks[0].pregrasp[0] == task["t"][0]
+
+
+def test_object_held_at_the_end():
+    task = make_task(np.random.default_rng(4), n_subtasks=2, held_at_end=True)
+    seg = run(task)
+    assert seg.n == 2
+    last = seg.subtasks[-1]
+    assert last.release_time is None and last.release_index is None and last.depart is None
+    assert last.manipulation[1] == task["t"][-1]
+    assert abs(last.grasp_time - task["grasp_times"][-1]) < 0.1
+    assert any("still held" in w for w in seg.warnings)
+
+
+def test_repetitive_manipulation_is_one_subtask():
+    task = make_task(np.random.default_rng(5), n_subtasks=2, screw=True)
+    _check(run(task), task)
+
+
+def test_no_grasp():
+    # The hand moves about with the fingers still: no closure, no subtask.
+    rng = np.random.default_rng(6)
+    t = np.arange(0, 12, 0.01)
+    origin = min_jerk_keyframes(t, [0, 2, 4, 6, 8, 12], rng.uniform(-0.3, 0.3, (6, 3)))
+    tips = origin[:, None, :] + tips_from_aperture(np.full(t.size, 0.8))
+    tips = tips + rng.normal(0, 0.002, tips.shape)
+    seg = segment(compute_profiles(t, tips, origin))
+    assert seg.n == 0
+    assert any("no grasp" in w for w in seg.warnings)
+
+
+def test_fingers_relaxing_at_rest_are_not_a_grasp():
+    # Open hand moves, stops, the fingers close and the hand never moves again: no transport.
+    t = np.arange(0, 8, 0.01)
+    origin = min_jerk_keyframes(t, [0, 1, 2.5, 8], [[0, 0, 0], [0, 0, 0], [0.4, 0, 0], [0.4, 0, 0]])
+    a = min_jerk_keyframes(t, [0, 1.5, 2.6, 3.5, 8], [0.5, 1.0, 1.0, 0.3, 0.3])[:, 0]
+    tips = origin[:, None, :] + tips_from_aperture(a)
+    seg = segment(compute_profiles(t, tips, origin))
+    assert seg.n == 0
+    assert any("not taken as grasps" in w for w in seg.warnings)
+
+
+def test_monte_carlo_accuracy():
+    # Mixed random tasks: exact count and time errors as the brief targets.
+    rng = np.random.default_rng(123)
+    errors, exact = [], 0
+    trials = 20
+    for _ in range(trials):
+        task = make_task(
+            rng,
+            n_subtasks=int(rng.integers(1, 5)),
+            screw=bool(rng.random() < 0.3),
+            aborted_reach=bool(rng.random() < 0.2),
+        )
+        seg = run(task)
+        if seg.n == len(task["grasp_times"]):
+            exact += 1
+            errors += [
+                s.grasp_time - g for s, g in zip(seg.subtasks, task["grasp_times"], strict=False)
+            ]
+            errors += [
+                s.release_time - r
+                for s, r in zip(seg.subtasks, task["release_times"], strict=False)
+            ]
+    errors = np.abs(errors)
+    assert exact >= 19
+    assert np.median(errors) <= 0.1
+    assert np.percentile(errors, 90) <= 0.3
+
+
+def test_segment_arrays_on_analytic_profiles():
+    # Area closes from 40 to 10 cm² ending at 2.0 s while the hand stops at 2.0 s; it is held
+    # while the hand transports (3-4 s), opens from 5.0 s, then the hand departs.
+    t = np.arange(0, 8, 0.01)
+    a = min_jerk_keyframes(t, [0, 0.8, 1.4, 2.0, 5.0, 5.6, 8], [20, 20, 40, 10, 10, 35, 35])[:, 0]
+    x = min_jerk_keyframes(
+        t, [0, 0.8, 2.0, 3.0, 4.0, 5.2, 6.5, 8], [0, 0, 0.4, 0.4, 0.7, 0.7, 0.3, 0.3]
+    )
+    speed = np.abs(np.gradient(x[:, 0], t))
+    seg = segment_arrays(t, a * 1e-4, speed)
+    assert seg.n == 1
+    s = seg.subtasks[0]
+    assert abs(s.grasp_time - 2.0) <= 0.05
+    assert abs(s.release_time - 5.0) <= 0.08
+    # Without speed: the area alone still finds the breakpoints, with a warning.
+    seg2 = segment_arrays(t, a * 1e-4)
+    assert seg2.n == 1 and abs(seg2.subtasks[0].grasp_time - 2.0) <= 0.05
+    assert any("no hand speed" in w for w in seg2.warnings)
+
+
+def test_short_hold_is_dropped():
+    # The fingers close and reopen within 0.2 s at a stop: not a manipulation.
+    t = np.arange(0, 6, 0.01)
+    a = min_jerk_keyframes(t, [0, 1, 1.5, 2.0, 2.2, 2.6, 6], [20, 20, 40, 10, 10, 35, 35])[:, 0]
+    x = min_jerk_keyframes(t, [0, 1, 2.0, 2.5, 3.5, 6], [0, 0, 0.4, 0.4, 0.1, 0.1])
+    speed = np.abs(np.gradient(x[:, 0], t))
+    assert segment_arrays(t, a * 1e-4, speed).n == 0
+
+
+def test_bad_input():
+    t = np.arange(0, 1, 0.01)
+    with pytest.raises(SegmentationError, match="area must have shape"):
+        segment_arrays(t, np.ones(5))
+    bad = np.ones(t.size)
+    bad[3] = np.nan
+    with pytest.raises(SegmentationError, match="finite"):
+        segment_arrays(t, bad)
+    with pytest.raises(SegmentationError, match="uniform"):
+        segment_arrays(np.r_[t[:-1], 5.0], np.ones(t.size))
+    with pytest.raises(SegmentationError, match="grasp_area_drop"):
+        SegmentationConfig(grasp_area_drop=1.5)
+
+
+def test_area_only_n_task():
+    # Wrist-local input (no origin): two subtasks from the area alone.
+    task = make_task(np.random.default_rng(21), n_subtasks=2)
+    prof = compute_profiles(task["t"], task["tips_W"], None)
+    seg = segment(prof)
+    # Without speed the stop/transport rules are off: fingers relaxing at rest also look like
+    # grasps (a known limitation), but every true breakpoint is among those found.
+    found_g = np.array([s.grasp_time for s in seg.subtasks])
+    found_r = np.array([s.release_time for s in seg.subtasks if s.release_time is not None])
+    for g in task["grasp_times"]:
+        assert np.min(np.abs(found_g - g)) < 0.15
+    for r in task["release_times"]:
+        assert np.min(np.abs(found_r - r)) < 0.15
+    assert any("no hand speed" in w for w in seg.warnings)
