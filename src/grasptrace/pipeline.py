@@ -1,0 +1,439 @@
+"""The three passes in order: the only module that knows it (analysis.md).
+
+Pass 1: motion profiles, breakpoints and phases; the moved objects' poses before the task
+(elevation-map differencing, then 3DTM). Pass 2: at each grasp frame, re-orient the hand,
+build the contact web, virtual fingers and the grasp label. Pass 3: propagate the correction,
+move the object with the hand (proximal and distal motion), refine its pose after the task by
+3DTM; repetitive motion from the spectrogram of the fingertip polygon area.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from grasptrace.config import Config, load_config
+from grasptrace.contacts import contact_web
+from grasptrace.elevation import difference_regions, elevation_map, fit_table_plane
+from grasptrace.errors import GrasptraceError
+from grasptrace.fingers import virtual_fingers
+from grasptrace.hand import SEGMENT_INDEX
+from grasptrace.io import Recording, load_recording
+from grasptrace.motion import ObjectMotion, object_motion, propagate_correction
+from grasptrace.output import atomic_output_dir
+from grasptrace.profiles import Profiles, compute_profiles
+from grasptrace.proximity import segment_surface_distances
+from grasptrace.registration import localize_best, register
+from grasptrace.repetition import detect_repetition
+from grasptrace.search import reorient
+from grasptrace.segmentation import Segmentation, segment
+from grasptrace.surface import OrientedPoints, oriented_points_from_mesh
+from grasptrace.taxonomy import classify_grasp, grasp_block
+from grasptrace.track import HandTrack, hand_track
+from grasptrace.transforms import apply_transform, invert_transform, rotate_vectors
+
+__all__ = ["SubtaskResult", "Analysis", "analyze", "analyze_to_folder", "AnalyzeResult"]
+
+
+class Progress:
+    """Periodic progress lines on stderr (only on a terminal, and not when quiet)."""
+
+    def __init__(self, quiet: bool = False, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.enabled = not quiet and getattr(self.stream, "isatty", lambda: False)()
+        self.t0 = time.perf_counter()
+
+    def __call__(self, message: str) -> None:
+        if self.enabled:
+            print(f"[{time.perf_counter() - self.t0:6.1f} s] {message}", file=self.stream)
+
+
+@dataclass(frozen=True)
+class SubtaskResult:
+    """What the passes found for one subtask (see task.json for the fields' meaning)."""
+
+    index: int
+    grasp_time: float
+    release_time: float | None
+    phases: dict
+    grasp_frame: int
+    object_name: str | None
+    T_before: np.ndarray | None
+    localization: dict | None
+    grasp: dict
+    motion: ObjectMotion | None
+    T_after_predicted: np.ndarray | None
+    T_after: np.ndarray | None
+    after_localization: dict | None
+    repetitive: tuple[dict, ...]
+    track_error: dict | None = None
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """The result of :func:`analyze`."""
+
+    recording: Recording
+    track: HandTrack
+    profiles: Profiles
+    segmentation: Segmentation
+    subtasks: tuple[SubtaskResult, ...]
+    repetition: object | None
+    config: Config
+    timings: dict
+    warnings: tuple[str, ...] = field(default=())
+
+
+def _region_report(result) -> dict:
+    return {
+        "rms": None if result.rms is None else float(result.rms),
+        "inlier_fraction": float(result.inlier_fraction),
+        "iterations": int(result.iterations),
+        "converged": bool(result.converged),
+        "sigma_final": float(result.sigma_final),
+        "warnings": list(result.warnings),
+    }
+
+
+def _hand_point(track: HandTrack, k: int) -> np.ndarray:
+    """A point standing for the hand at frame k: mean of the palm corners and fingertips."""
+    pts = np.concatenate([track.segments.palm[k], track.tips_W[k]], axis=0)
+    return np.nanmean(pts, axis=0)
+
+
+def _world_points(model: OrientedPoints, T_W_O: np.ndarray) -> OrientedPoints:
+    return OrientedPoints(
+        points=apply_transform(T_W_O, model.points),
+        normals=rotate_vectors(T_W_O, model.normals),
+        spacing=model.spacing,
+    )
+
+
+def _crop(points: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    return points[np.linalg.norm(points - centre, axis=1) <= radius]
+
+
+def _track_pose(obj, t: float) -> np.ndarray:
+    """The object's tracked pose at time t (nearest sample)."""
+    i = int(np.clip(np.searchsorted(obj.track_t, t), 0, obj.track_t.size - 1))
+    return obj.track_T_W_O[i]
+
+
+def analyze(recording: Recording, config: Config | None = None, progress=None) -> Analysis:
+    """Run the three passes on a recording.
+
+    Parameters
+    ----------
+    recording : Recording
+    config : Config, optional
+    progress : callable(str), optional
+        Receives a line at each step.
+
+    Returns
+    -------
+    Analysis
+    """
+    config = config or Config()
+    say = progress or (lambda message: None)
+    timings: dict[str, float] = {}
+    warnings: list[str] = list(recording.warnings)
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - clock
+        clock = now
+
+    # ---- Pass 1: profiles and breakpoints
+    say("pass 1: hand track and motion profiles")
+    track = hand_track(recording)
+    warnings += track.warnings
+    origin = track.origin_W if track.global_motion else None
+    profiles = compute_profiles(track.t, track.tips_W, origin, config.profiles)
+    warnings += profiles.warnings
+    seg = segment(profiles, config.segmentation)
+    warnings += seg.warnings
+    lap("segmentation")
+    say(f"pass 1: {seg.n} subtask(s) found")
+
+    # ---- Pass 1: object localization before the task
+    models = {o.name: oriented_points_from_mesh(o.mesh) for o in recording.objects}
+    before = recording.range_image("before")
+    after = recording.range_image("after")
+    plane = regions = None
+    loc = config.localization
+    if before is not None and seg.n and models:
+        try:
+            plane = fit_table_plane(before.points_W, rng=0, inlier_band=loc.table_inlier_band)
+        except GrasptraceError as exc:
+            warnings.append(f"{before.file}: no table plane found ({exc}); objects not localized")
+        if plane is not None and after is not None:
+            try:
+                m_before = elevation_map(before.points_W, plane, loc.cell)
+                m_after = elevation_map(after.points_W, plane, loc.cell)
+                regions = difference_regions(
+                    m_before, m_after, loc.difference_threshold, loc.min_region_cells
+                )
+            except GrasptraceError as exc:
+                warnings.append(f"elevation maps could not be compared: {exc}")
+            if regions is not None and not any(r.kind == "taken" for r in regions):
+                warnings.append(
+                    "the before/after elevation maps show no place an object was taken from;"
+                    " objects are searched for near the hand at each grasp"
+                )
+    lap("localization")
+
+    results: list[SubtaskResult] = []
+    used_regions: set[int] = set()
+    last_pose: dict[str, np.ndarray] = {}
+    for st in seg.subtasks:
+        sw: list[str] = []
+        k = st.grasp_frame_index
+        hand_at_grasp = _hand_point(track, k)
+        name = T_before = loc_report = None
+        # Object with a measured pose track: its pose before the task from the track.
+        tracked = [o for o in recording.objects if o.track_t is not None]
+        if tracked:
+            d = [np.linalg.norm(_track_pose(o, st.grasp_time)[:3, 3] - hand_at_grasp)
+                 for o in tracked]  # fmt: skip
+            obj = tracked[int(np.argmin(d))]
+            name = obj.name
+            T_before = _track_pose(obj, st.pregrasp[0])
+            loc_report = {"method": "track", "converged": True, "rms": None}
+        elif models:
+            # An object moved earlier and grasped again: start from its pose after that move.
+            prev = [(np.linalg.norm(T[:3, 3] - hand_at_grasp), n) for n, T in last_pose.items()]
+            prev = [p for p in prev if p[0] < loc.hand_search_radius]
+            if prev:
+                _, name = min(prev)
+                T_before = last_pose[name]
+                loc_report = {"method": "previous subtask", "converged": True, "rms": None}
+            elif plane is not None and before is not None:
+                gross = None
+                if regions:
+                    cands = [
+                        (np.linalg.norm((r.centroid_W - hand_at_grasp)[:2]), i)
+                        for i, r in enumerate(regions)
+                        if r.kind == "taken" and i not in used_regions
+                    ]
+                    if cands:
+                        dist, i = min(cands)
+                        used_regions.add(i)
+                        gross = regions[i].centroid_W
+                if gross is None:
+                    # [ours] no difference region: the object is where the hand grasped it
+                    gross = hand_at_grasp - plane.normal * float(
+                        plane.heights(hand_at_grasp[None])[0]
+                    )
+                    sw.append(
+                        f"subtask {st.index}: no taken region for this grasp; the object was"
+                        " searched for below the hand"
+                    )
+                cam = before.camera_center_W
+                if cam is None:
+                    cam = gross + np.array([0.0, 0.0, 1.0])
+                    sw.append(f"{before.file}: no camera pose; visibility assumed from above")
+                choice = localize_best(
+                    models, before.points_W, gross, cam, plane, config.registration
+                )
+                name = choice.name
+                T_before = choice.result.T_W_O
+                loc_report = {"method": "3DTM", **_region_report(choice.result)}
+                if not choice.result.converged:
+                    sw.append(
+                        f"subtask {st.index}: 3DTM did not converge for {name!r}; its pose"
+                        " before the task is uncertain"
+                    )
+            else:
+                sw.append(f"subtask {st.index}: no 'before' range image: object not localized")
+        lap("localization")
+
+        # ---- Pass 2: the grasp
+        grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
+        T_corr = np.eye(4)
+        web = None
+        if T_before is not None:
+            model = models[name]
+            obj_W = _world_points(model, T_before)
+            seg_k = track.segments.frame(k)
+            d = segment_surface_distances(seg_k, obj_W.points)[0]
+            nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
+            if nearest > config.grasp.near_object_distance:
+                sw.append(
+                    f"subtask {st.index}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
+                    f" {nearest * 100:.1f} cm from {name!r}: grasp 'none'"
+                )
+            else:
+                reo = None
+                if config.grasp.reorient:
+                    reo = reorient(seg_k, track.pivot_W[k], obj_W.points, config.search)
+                    T_corr = reo.T_W_correction
+                    sw += list(reo.warnings)
+                seg_c = seg_k.transformed(T_corr)
+                web = contact_web(seg_c, obj_W, config.grasp.contact_tolerance)
+                vf = virtual_fingers(web, config.fingers)
+                label = classify_grasp(web, vf, seg_c, config.taxonomy)
+                grasp = grasp_block(web, vf, label)
+                if reo is not None:
+                    grasp["reorientation"] = {
+                        "axis": [float(x) for x in reo.axis],
+                        "angle_deg": float(reo.angle_deg),
+                        "cost_before": float(reo.cost_before),
+                        "cost_after": float(reo.cost_after),
+                        "penetration_before": float(reo.penetration_before),
+                        "penetration_after": float(reo.penetration_after),
+                        "feasible": bool(reo.feasible),
+                        "n_feasible": int(reo.n_feasible),
+                    }
+        lap("grasp")
+
+        # ---- Pass 3: object motion and the pose after the task
+        motion = T_pred = T_after = after_report = track_error = None
+        end = st.release_index if st.release_index is not None else track.n - 1
+        if T_before is not None and web is not None:
+            T_W_Hs_c = propagate_correction(track.T_W_Hs, k, T_corr)
+            C_t = T_W_Hs_c @ invert_transform(track.T_W_Hs)
+            seg_all = track.segments.transformed(C_t)
+            ids = np.array([SEGMENT_INDEX[c.segment] for c in web.contacts], dtype=int)
+            pts = np.array([c.hand_point for c in web.contacts]).reshape(-1, 3)
+            motion = object_motion(seg_all, T_W_Hs_c, k, end, T_before, ids, pts)
+            sw += list(motion.warnings)
+            T_pred = motion.T_W_Os[-1]
+            if st.release_index is None:
+                sw.append(f"subtask {st.index}: the object is still held at the end")
+            elif after is not None:
+                model = models[name]
+                r = float(np.linalg.norm(model.points, axis=1).max())
+                scene = _crop(after.points_W, T_pred[:3, 3], r + 0.05)
+                cam = after.camera_center_W
+                if cam is None:
+                    cam = T_pred[:3, 3] + np.array([0.0, 0.0, 1.0])
+                if len(scene) < 20:
+                    sw.append(
+                        f"subtask {st.index}: the 'after' range image has no points near the"
+                        " predicted pose (object outside the image?); pose not refined"
+                    )
+                else:
+                    res = register(model, scene, T_pred, cam, config.registration)
+                    after_report = _region_report(res)
+                    if res.converged:
+                        T_after = res.T_W_O
+                    else:
+                        sw.append(
+                            f"subtask {st.index}: 3DTM refinement after the task did not"
+                            " converge; the predicted pose is kept"
+                        )
+            obj = next((o for o in recording.objects if o.name == name), None)
+            if obj is not None and obj.track_t is not None:
+                tt = track.t[motion.frames]
+                ok = (tt >= obj.track_t[0]) & (tt <= obj.track_t[-1])
+                if ok.any():
+                    T_ref = np.array([_track_pose(obj, x) for x in tt[ok]])
+                    err = np.linalg.norm(motion.T_W_Os[ok, :3, 3] - T_ref[:, :3, 3], axis=1)
+                    track_error = {
+                        "median_position_error_m": float(np.median(err)),
+                        "max_position_error_m": float(np.max(err)),
+                        "frames": int(ok.sum()),
+                    }
+            last_pose[name] = T_after if T_after is not None else T_pred
+        lap("motion")
+
+        results.append(
+            SubtaskResult(
+                index=st.index,
+                grasp_time=st.grasp_time,
+                release_time=st.release_time,
+                phases={
+                    "pregrasp": st.pregrasp,
+                    "manipulation": st.manipulation,
+                    "depart": st.depart,
+                },  # fmt: skip
+                grasp_frame=k,
+                object_name=name,
+                T_before=T_before,
+                localization=loc_report,
+                grasp=grasp,
+                motion=motion,
+                T_after_predicted=T_pred,
+                T_after=T_after,
+                after_localization=after_report,
+                repetitive=(),
+                track_error=track_error,
+            )
+        )
+        warnings += sw
+        say(f"subtask {st.index}: {name or 'no object'}, grasp {grasp['id']}")
+
+    # ---- repetitive motion
+    rep = None
+    if seg.n:
+        intervals = [st.manipulation for st in seg.subtasks]
+        rep = detect_repetition(track.t, profiles.area, intervals, config.repetition)
+        warnings += list(rep.warnings)
+        by_subtask = _repetition_by_subtask(rep, intervals)
+        results = [
+            SubtaskResult(**{**r.__dict__, "repetitive": by_subtask[i]})
+            for i, r in enumerate(results)
+        ]
+    lap("repetition")
+    return Analysis(recording, track, profiles, seg, tuple(results), rep, config, timings,
+                    tuple(dict.fromkeys(warnings)))  # fmt: skip
+
+
+def _repetition_by_subtask(rep, intervals) -> list[tuple[dict, ...]]:
+    out: list[list[dict]] = [[] for _ in intervals]
+    for iv in rep.intervals:
+        mid = 0.5 * (iv.start + iv.end)
+        for i, (a, b) in enumerate(intervals):
+            if a <= mid <= b:
+                out[i].append(
+                    {"start": float(iv.start), "end": float(iv.end),
+                     "frequency_hz": float(iv.frequency_hz), "cycles": float(iv.cycles)}
+                )  # fmt: skip
+                break
+    return [tuple(x) for x in out]
+
+
+@dataclass(frozen=True)
+class AnalyzeResult:
+    """What :func:`analyze_to_folder` wrote."""
+
+    output: pathlib.Path
+    analysis: Analysis
+    summary: str
+
+
+def analyze_to_folder(
+    recording_path: str | pathlib.Path,
+    output: str | pathlib.Path,
+    *,
+    force: bool = False,
+    quiet: bool = False,
+    config_path: str | pathlib.Path | None = None,
+    config: Config | None = None,
+) -> AnalyzeResult:
+    """Load, analyze and write ``task.json``, ``profiles.csv`` and trajectories into a folder.
+
+    The folder is built beside ``output`` and renamed into place when complete; an existing
+    one is replaced only with ``force``. The recording is only read.
+    """
+    from grasptrace.task import human_summary, write_outputs
+
+    progress = Progress(quiet)
+    rec_path = pathlib.Path(recording_path)
+    if config is None:
+        config = load_config(config_path)
+    # Fail on an existing output before doing any work.
+    with atomic_output_dir(output, force=force, protect=(rec_path,)) as tmp:
+        progress(f"reading {rec_path}")
+        recording = load_recording(rec_path)
+        analysis = analyze(recording, config, progress)
+        progress("writing outputs")
+        write_outputs(analysis, tmp)
+    out = pathlib.Path(output)
+    return AnalyzeResult(out, analysis, human_summary(analysis, out))
