@@ -1,0 +1,146 @@
+"""Tests of the exact point-to-segment-surface distances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasptrace import hand
+from grasptrace.proximity import (
+    GeometryInputError,
+    capsule_surface_distances,
+    nearest_contacts,
+    palm_surface_distances,
+    point_triangle_closest,
+    segment_surface_distances,
+)
+
+
+def _dense_triangle(A, B, C, n=601):
+    u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    keep = u + v <= 1
+    return A + u[keep, None] * (B - A) + v[keep, None] * (C - A)
+
+
+def test_capsule_analytic_distances():
+    a, b, r = np.array([0.0, 0, 0]), np.array([0.1, 0, 0]), 0.01
+    pts = np.array(
+        [[0.05, 0.03, 0.0], [0.13, 0.0, 0.04], [-0.03, 0.0, 0.0], [0.05, 0.0, 0.004], [0.02, 0, 0]]
+    )
+    d = capsule_surface_distances(pts, a, b, r)
+    assert np.allclose(d, [0.02, 0.04, 0.02, -0.006, -0.01], atol=1e-15)
+
+
+def test_capsule_zero_length_is_a_sphere_and_batches_broadcast():
+    pts = np.array([[0.0, 0.0, 0.05], [0.03, 0.04, 0.0]])
+    d = capsule_surface_distances(pts, np.zeros(3), np.zeros(3), 0.01)
+    assert np.allclose(d, [0.04, 0.04], atol=1e-15)
+    a = np.zeros((4, 2, 3))
+    b = np.zeros((4, 2, 3))
+    b[..., 0] = 0.1
+    out = capsule_surface_distances(pts, a, b, np.array([0.01, 0.02]))
+    assert out.shape == (4, 2, 2)
+    assert np.allclose(out[:, 1, 0], 0.03)
+
+
+def test_capsule_nan_geometry_is_inf_not_nan():
+    a = np.array([[0.0, 0, 0], [np.nan, 0, 0]])
+    b = np.array([[0.1, 0, 0], [0.1, 0, 0]])
+    d = capsule_surface_distances(np.array([[0.0, 0.02, 0.0]]), a, b, 0.01)
+    assert np.isclose(d[0, 0], 0.01) and d[1, 0] == np.inf
+
+
+def test_point_triangle_matches_dense_sampling():
+    rng = np.random.default_rng(1)
+    A, B, C = rng.normal(size=(3, 3))
+    P = rng.normal(size=(100, 3)) * 1.5
+    S = _dense_triangle(A, B, C)
+    ref = np.min(np.linalg.norm(P[:, None] - S[None], axis=-1), axis=1)
+    closest, d = point_triangle_closest(P, A, B, C)
+    spacing = np.max(np.linalg.norm([B - A, C - A, C - B], axis=1)) / 600
+    assert np.all(d <= ref + 1e-12) and np.all(ref - d < spacing)
+    assert np.allclose(np.linalg.norm(closest - P, axis=1), d, atol=1e-14)
+
+
+def test_palm_planar_square_slab():
+    palm = np.array([[0.1, 0.05, 0], [0.1, -0.05, 0], [0.0, -0.05, 0], [0.0, 0.05, 0]])
+    h = 0.014
+    pts = np.array(
+        [[0.05, 0.0, 0.03], [0.05, 0.0, -0.02], [0.13, 0.0, 0.04], [0.05, 0.0, 0.005],
+         [0.05, 0.08, 0.0], [0.02, 0.04, 0.0]]
+    )  # fmt: skip
+    d = palm_surface_distances(pts, palm, h)
+    assert np.allclose(d, [0.016, 0.006, 0.05 - h, -0.009, 0.03 - h, -h], atol=1e-15)
+
+
+def test_palm_non_planar_uses_the_two_spec_triangles():
+    rng = np.random.default_rng(2)
+    palm = np.array([[0.09, 0.02, 0], [0.07, -0.035, 0], [0.01, -0.03, -0.012], [0.01, 0.02, 0]])
+    S = np.concatenate(
+        [_dense_triangle(palm[0], palm[1], palm[2]), _dense_triangle(palm[0], palm[2], palm[3])]
+    )
+    P = rng.uniform([-0.02, -0.06, -0.04], [0.12, 0.05, 0.04], size=(60, 3))
+    ref = np.min(np.linalg.norm(P[:, None] - S[None], axis=-1), axis=1) - 0.01
+    d = palm_surface_distances(P, palm, 0.01)
+    assert np.all(d <= ref + 1e-12) and np.all(ref - d < 2e-4)
+    # The other diagonal would give a different slab: the split matters.
+    alt = palm_surface_distances(P, palm[[1, 2, 3, 0]], 0.01)
+    assert np.abs(alt - d).max() > 1e-3
+
+
+def _grasp_segments():
+    deg = dict(thumb_rotate=60, thumb_mcp=20, index_mcp=40, index_pip=60, middle_mcp=30)
+    glove = np.deg2rad([deg.get(c, 0.0) for c in hand.GLOVE18_COLUMNS])
+    _, segs = hand.segments_from_glove(glove[None], np.eye(4)[None])
+    return segs
+
+
+def test_segment_surface_distances_match_the_primitives_and_mask_invalid():
+    segs = _grasp_segments()
+    rng = np.random.default_rng(3)
+    P = rng.uniform([-0.02, -0.06, -0.08], [0.2, 0.08, 0.04], size=(50, 3))
+    d = segment_surface_distances(segs, P)
+    assert d.shape == (1, 16, 50)
+    assert np.array_equal(d[0, 1:], capsule_surface_distances(P, segs.a[0], segs.b[0], segs.radius))
+    assert np.array_equal(
+        d[0, 0], palm_surface_distances(P, segs.palm[0], segs.palm_half_thickness)
+    )
+    kp = hand.glove_to_keypoints_H(np.zeros(18))[None].copy()
+    kp[0, 8] = np.nan  # index tip missing: index_dist invalid
+    T = np.eye(4)[None]
+    broken = hand.segments_from_keypoints(kp, T)
+    db = segment_surface_distances(broken, P)
+    k = hand.SEGMENT_INDEX["index_dist"]
+    assert np.all(db[0, k] == np.inf) and np.all(np.isfinite(np.delete(db[0], k, axis=0)))
+
+
+def test_nearest_contacts_hand_points_lie_on_the_surface():
+    segs = _grasp_segments()
+    rng = np.random.default_rng(4)
+    P = rng.uniform([-0.02, -0.06, -0.08], [0.2, 0.08, 0.04], size=(300, 3))
+    nc = nearest_contacts(segs, P)
+    d = segment_surface_distances(segs, P)[0]
+    assert np.array_equal(nc.distance, d.min(axis=1))
+    assert np.array_equal(nc.distance, d[np.arange(16), nc.point_index])
+    gap = np.linalg.norm(P[nc.point_index] - nc.hand_point, axis=1)
+    assert np.allclose(gap, np.abs(nc.distance), atol=1e-12)
+    # Each hand point is on its segment's surface (surface distance 0).
+    on = segment_surface_distances(segs, nc.hand_point)[0]
+    assert np.allclose(np.diag(on), 0.0, atol=1e-12)
+
+
+def test_nearest_contacts_invalid_segments_and_errors():
+    kp = hand.glove_to_keypoints_H(np.zeros(18))[None].copy()
+    kp[0, 17] = np.nan  # little_mcp: palm and little_prox invalid
+    segs = hand.segments_from_keypoints(kp, np.eye(4)[None])
+    nc = nearest_contacts(segs, np.array([[0.1, 0.0, -0.03]]))
+    bad = [hand.SEGMENT_INDEX["palm"], hand.SEGMENT_INDEX["little_prox"]]
+    assert not nc.valid[bad].any() and nc.valid.sum() == 14
+    assert np.all(nc.distance[bad] == np.inf) and np.all(nc.point_index[bad] == -1)
+    assert np.all(np.isnan(nc.hand_point[bad])) and np.all(np.isfinite(nc.hand_point[nc.valid]))
+    with pytest.raises(GeometryInputError, match="at least one"):
+        nearest_contacts(segs, np.zeros((0, 3)))
+    with pytest.raises(GeometryInputError, match="shape"):
+        segment_surface_distances(segs, np.zeros((4, 2)))
+    with pytest.raises(GeometryInputError, match="finite"):
+        capsule_surface_distances(np.array([[np.nan, 0, 0]]), np.zeros(3), np.ones(3), 0.01)

@@ -1,0 +1,196 @@
+"""Tests of the Pass-2 hand re-orientation search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from grasptrace import hand
+from grasptrace.errors import ConfigError
+from grasptrace.proximity import segment_surface_distances
+from grasptrace.rotations import candidate_set
+from grasptrace.search import SearchConfig, reorient, reorient_brute_force
+from grasptrace.transforms import make_transform, rotation_angle
+
+GRASP = dict(thumb_rotate=70, thumb_mcp=25, thumb_ip=25, thumb_abduction=25,
+             index_mcp=50, index_pip=70, middle_mcp=50, middle_pip=70,
+             ring_mcp=50, ring_pip=70, little_mcp=50, little_pip=70)  # fmt: skip
+
+
+def _hand(deg=GRASP):
+    glove = np.deg2rad([deg.get(c, 0.0) for c in hand.GLOVE18_COLUMNS])
+    return hand.segments_from_glove(glove[None], np.eye(4)[None])[1]
+
+
+def _about(R, pivot):
+    return make_transform(R, pivot - R @ pivot)
+
+
+def _cylinder(n_around=16, n_h=8, r=0.03, xc=0.14, zc=-0.0802, height=0.12):
+    th = np.arange(n_around) * 2 * np.pi / n_around
+    T, Y = np.meshgrid(th, np.linspace(-height / 2, height / 2, n_h))
+    return np.c_[xc + r * np.cos(T).ravel(), Y.ravel(), zc + r * np.sin(T).ravel()]
+
+
+def _single_capsule(a, b, radius=0.0075):
+    """HandSegments with only index_dist valid (NaN elsewhere), at bone a-b."""
+    segs = _hand({})
+    k = hand.SEGMENT_INDEX["index_dist"] - 1
+    A = np.full((1, 15, 3), np.nan)
+    B = np.full((1, 15, 3), np.nan)
+    A[0, k], B[0, k] = a, b
+    valid = np.zeros((1, 16), bool)
+    valid[0, k + 1] = True
+    r = segs.radius.copy()
+    r[k] = radius
+    return type(segs)(A, B, r, np.full((1, 4, 3), np.nan), segs.palm_half_thickness, valid,
+                      segs.pad, segs.lateral)  # fmt: skip
+
+
+def _plane(z=0.0):
+    x, y = np.meshgrid(np.arange(0.05, 0.2001, 0.005), np.arange(-0.03, 0.0301, 0.005))
+    return np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
+
+
+def _assert_same(fast, ref):
+    assert fast.candidate_index == ref.candidate_index
+    assert fast.n_feasible == ref.n_feasible and fast.feasible == ref.feasible
+    assert np.array_equal(fast.distance_after, ref.distance_after)
+    assert fast.cost_after == ref.cost_after and fast.cost_before == ref.cost_before
+    assert fast.penetration_after == ref.penetration_after
+    assert fast.warnings == ref.warnings
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_equals_brute_force_on_random_perturbed_grasps(seed):
+    rng = np.random.default_rng(seed)
+    segs = _hand()
+    P = _cylinder() + rng.normal(scale=0.002, size=(128, 3))
+    pivot = np.array([0.0, 0.0, 0.0]) + rng.normal(scale=0.01, size=3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = np.deg2rad(rng.uniform(3.0, 10.0))
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    moved = segs.transformed(_about(R, pivot))
+    fast = reorient(moved, pivot, P)
+    _assert_same(fast, reorient_brute_force(moved, pivot, P))
+    # The reported pose: applying the correction gives the distances reported.
+    corrected = moved.transformed(fast.T_W_correction)
+    d = segment_surface_distances(corrected, P)[0].min(axis=1)
+    assert np.allclose(d, fast.distance_after, atol=1e-12)
+    assert fast.penetration_after <= 0.001 if fast.feasible else True
+
+
+def test_capsule_pushed_into_a_plane_is_rotated_out():
+    segs = _single_capsule([0.1, 0.0, 0.003], [0.15, 0.0, 0.003])  # 4.5 mm deep
+    pivot = np.zeros(3)
+    P = _plane()
+    res = reorient(segs, pivot, P)
+    assert np.isclose(res.penetration_before, 0.0045, atol=1e-12)
+    assert res.feasible and res.penetration_after <= 0.001 and res.cost_after == 0.0
+    assert res.angle_deg > 0 and res.n_feasible > 0
+    # The correction lifts the bone (rotation about the pivot moves it up).
+    a_new = res.T_W_correction[:3, :3] @ np.array([0.1, 0.0, 0.003])
+    assert a_new[2] > 0.003 + 0.002
+    _assert_same(res, reorient_brute_force(segs, pivot, P))
+    assert any("index_dist" not in w and "palm" in w for w in res.warnings)
+
+
+def test_identity_when_already_feasible_and_optimal():
+    segs = _single_capsule([0.1, 0.0, 0.0075], [0.15, 0.0, 0.0075])  # resting on the plane
+    res = reorient(segs, np.zeros(3), _plane())
+    assert res.candidate_index == 0 and res.angle_deg == 0.0
+    assert np.array_equal(res.R, np.eye(3)) and np.array_equal(res.T_W_correction, np.eye(4))
+    assert res.cost_before == 0.0 and res.cost_after == 0.0 and res.feasible
+
+
+def _surface_points(segs):
+    """Points on the middle of every capsule's surface and on the palm's faces."""
+    a, b, r = segs.a[0], segs.b[0], segs.radius
+    pts = []
+    for k in range(15):
+        u = (b[k] - a[k]) / np.linalg.norm(b[k] - a[k])
+        e1 = np.cross(u, [0.3, 0.5, 0.8])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        for t in (0.4, 0.6):
+            for phi in np.linspace(0, 2 * np.pi, 6, endpoint=False):
+                c = a[k] + t * (b[k] - a[k])
+                pts.append(c + r[k] * (np.cos(phi) * e1 + np.sin(phi) * e2))
+    q = segs.palm[0]
+    n = np.cross(q[1] - q[0], q[2] - q[0])
+    n /= np.linalg.norm(n)
+    for w in ((0.4, 0.3, 0.3), (0.3, 0.3, 0.4), (0.34, 0.33, 0.33)):
+        c = w[0] * q[0] + w[1] * q[2] + w[2] * q[3]
+        pts += [c + segs.palm_half_thickness * n, c - segs.palm_half_thickness * n]
+    P = np.array(pts)
+    d = segment_surface_distances(segs, P)[0].min(axis=0)
+    return P[d >= -1e-4]  # drop points inside a neighbouring segment
+
+
+def test_a_perturbation_that_is_a_candidate_is_recovered_exactly():
+    segs = _hand()
+    P = _surface_points(segs)
+    pivot = np.zeros(3)
+    cs = candidate_set()
+    j0 = 1 + 7 * 52 + 5
+    for j in (j0, 1 + 61 * 52 + 1):
+        moved = segs.transformed(_about(cs.R[j].T, pivot))
+        res = reorient(moved, pivot, P)
+        assert res.feasible and res.cost_after < 1e-12 and res.penetration_before > 0.001
+        # Within a step of the true correction (a neighbouring axis at the same angle can also
+        # keep every point within 1 mm: a tie broken by index).
+        assert rotation_angle(res.R.T @ cs.R[j]) <= cs.step
+        assert np.isclose(res.angle_deg, np.rad2deg(cs.angle[j]), atol=1e-12)
+    assert reorient(segs.transformed(_about(cs.R[j0].T, pivot)), pivot, P).candidate_index == j0
+
+
+def test_infeasible_everywhere_takes_the_least_penetration():
+    # A point at the pivot on the bone stays 9.5 mm deep under every rotation about the pivot.
+    segs = _single_capsule([0.0, 0.0, 0.0], [0.03, 0.0, 0.0], radius=0.0095)
+    P = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.012], [0.05, 0.0, 0.0]])
+    res = reorient(segs, np.zeros(3), P)
+    assert not res.feasible and res.n_feasible == 0
+    assert np.isclose(res.penetration_after, 0.0095, atol=1e-15)
+    assert res.candidate_index == 0  # all tie at 9.5 mm: the smallest angle
+    assert any("least penetration" in w for w in res.warnings)
+    _assert_same(res, reorient_brute_force(segs, np.zeros(3), P))
+
+
+def test_invalid_segments_are_left_out_and_reported():
+    segs = _hand()
+    kp = np.full((1, 21, 3), np.nan)
+    pts = _cylinder()
+    good = hand.segments_from_glove(
+        np.deg2rad([GRASP.get(c, 0.0) for c in hand.GLOVE18_COLUMNS])[None], np.eye(4)[None]
+    )[0]
+    kp[0] = good[0]
+    kp[0, 12] = np.nan  # middle tip missing
+    broken = hand.segments_from_keypoints(kp, np.eye(4)[None], pad=segs.pad)
+    R = candidate_set().R[1 + 3 * 52 + 4]
+    moved = broken.transformed(_about(R, np.zeros(3)))
+    res = reorient(moved, np.zeros(3), pts)
+    k = hand.SEGMENT_INDEX["middle_dist"]
+    assert res.distance_after[k] == np.inf and not res.cost_segments[k]
+    assert any("middle_dist" in w for w in res.warnings)
+    assert np.all(np.isfinite(np.delete(res.distance_after, k)))
+    _assert_same(res, reorient_brute_force(moved, np.zeros(3), pts))
+
+
+def test_hand_far_from_the_object_is_not_reoriented():
+    res = reorient(_hand(), np.zeros(3), _cylinder() + [0.0, 0.0, -0.5])
+    assert res.candidate_index == 0 and not res.cost_segments.any()
+    assert any("not re-oriented" in w for w in res.warnings)
+
+
+def test_bad_inputs_and_config():
+    with pytest.raises(ConfigError, match="max_penetration"):
+        SearchConfig(max_penetration=-1.0)
+    with pytest.raises(ConfigError, match="weights"):
+        SearchConfig(weights=(1.0,) * 3)
+    segs = _hand()
+    with pytest.raises(Exception, match="object_points_W"):
+        reorient(segs, np.zeros(3), np.zeros((0, 3)))
+    with pytest.raises(Exception, match="pivot_W"):
+        reorient(segs, np.array([np.nan, 0, 0]), _cylinder())
