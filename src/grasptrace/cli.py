@@ -135,6 +135,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace earlier demo results")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_demo)
+
+    # Subcommands owned by their modules: each module's add_cli(subparsers) defines its parser
+    # and sets func to a function of the parsed arguments returning an exit code.
+    import importlib
+
+    for name in ("grasptrace.importers", "grasptrace.report", "grasptrace.batch"):
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        module.add_cli(sub)
     return parser
 
 

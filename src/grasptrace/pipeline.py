@@ -289,6 +289,8 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                         "penetration_after": float(reo.penetration_after),
                         "feasible": bool(reo.feasible),
                         "n_feasible": int(reo.n_feasible),
+                        "pivot_W": [float(x) for x in track.pivot_W[k]],
+                        "T_world_correction": [[float(v) for v in row] for row in T_corr],
                     }
         lap("grasp")
 
