@@ -1,0 +1,842 @@
+"""Scenarios: scenes, grasps and motion assembled into complete recording bundles.
+
+Each scenario is randomized by its seed (object sizes, positions, timing, hand size, sensor
+rates and noise) and deterministic for a given seed. The bundle holds what the sensors saw
+(glove, tracker, range images before and after, object meshes) and ``truth.json``
+(recording.md), with the true object trajectory during each manipulation and the true hand
+trajectory under ``truth/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from grasptrace.hand import GLOVE18_COLUMNS, HandModel
+from grasptrace.simulate import grasps as G
+from grasptrace.simulate import scenes as S
+from grasptrace.simulate.choreography import Choreographer, Motion, min_jerk
+from grasptrace.simulate.grasps import Grasp, synthesize_grasp
+from grasptrace.simulate.render import default_camera, render_depth
+from grasptrace.simulate.scenes import PlacedObject, Scene, SimulationError
+from grasptrace.simulate.sensors import metal_bias, sample_glove, sample_tracker
+from grasptrace.transforms import (
+    invert_transform,
+    make_transform,
+    pos_quat_wxyz_from_transform,
+    rot_x,
+    rot_y,
+    rot_z,
+)
+from grasptrace.writer import DepthImage, ObjectModel, write_recording
+
+__all__ = ["SimulationConfig", "SCENARIOS", "simulate", "simulate_suite"]
+
+Range = float | tuple[float, float]
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Randomization ranges of a simulated recording; a scalar fixes a value.
+
+    Every field may be overridden by name through ``simulate(..., **overrides)``. Ranges are
+    (low, high) drawn uniformly per seed.
+    """
+
+    fine_rate_hz: float = 240.0
+    glove_rate_hz: Range = (60.0, 120.0)
+    glove_noise_deg: Range = (1.0, 3.0)
+    tracker_rate_hz: Range = (30.0, 120.0)
+    tracker_position_noise_m: Range = (0.0005, 0.002)
+    tracker_orientation_noise_deg: Range = (0.1, 0.5)
+    bias_deg: Range = (3.0, 8.0)
+    bias_radius_m: Range = (0.10, 0.20)
+    drop_fraction: Range = (0.0, 0.02)
+    start_offset_s: Range = (0.0, 0.3)
+    hand_length: Range = (0.17, 0.21)
+    hand_breadth: Range = (0.078, 0.092)
+    image_width: int = 640
+    image_height: int = 480
+    depth_noise_m: Range = (0.0005, 0.0015)
+    depth_dropout: Range = (0.0, 0.01)
+    camera_distance_m: Range = (0.9, 1.1)
+    camera_elevation_deg: Range = (55.0, 70.0)
+    speed: float = 1.0  # > 1 makes every movement faster (shorter recordings)
+    tremor: float = 1.0  # scale of the physiological tremor and sway
+
+
+def _draw(value: Range, rng: np.random.Generator) -> float:
+    if isinstance(value, tuple | list):
+        lo, hi = value
+        return float(rng.uniform(lo, hi))
+    return float(value)
+
+
+@dataclass
+class _Subtask:
+    object: str
+    leaf: str
+    grasp_time: float
+    release_time: float
+    T_before: np.ndarray
+    grasp: Grasp | None
+    motion: str = "proximal"
+    repetitive: dict | None = None
+    extra: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclass
+class _Build:
+    """What a scenario function produces before sensors and rendering."""
+
+    description: str
+    scene0: Scene
+    motion: Motion
+    subtasks: list
+    model: HandModel
+
+
+# --------------------------------------------------------------------------------------------
+# building blocks
+
+
+def _rest_pose(rng: np.random.Generator) -> np.ndarray:
+    R = G._frame(np.array([0.15, 1.0, 0.0]), [0, 0, 1]) @ G.rot_y(np.radians(rng.uniform(5, 15)))
+    p = np.array([rng.uniform(0.0, 0.12), rng.uniform(-0.28, -0.22), rng.uniform(0.10, 0.16)])
+    return make_transform(R, p)
+
+
+def _relaxed(rng: np.random.Generator) -> np.ndarray:
+    d = {k: v + rng.uniform(-3, 3) for k, v in G.RELAXED_DEG.items()}
+    return G.glove_deg(**d)
+
+
+def _retreat(ch: Choreographer, grasp: Grasp, rng, speed: float, relaxed: np.ndarray) -> None:
+    """Release: the fingers open first, then the hand withdraws against the approach."""
+    ch.glove_to(grasp.open_glove, rng.uniform(0.15, 0.25) / speed, still=True)
+    T = ch.T_W_H.copy()
+    T[:3, 3] += -rng.uniform(0.05, 0.08) * grasp.approach_W + np.array(
+        [0, 0, rng.uniform(0.04, 0.07)]
+    )
+    ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (grasp.open_glove + relaxed))
+
+
+def _place_pose(obj: PlacedObject, xy: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    dyaw = rng.uniform(-0.5, 0.5)
+    R = rot_z(dyaw) @ obj.T_W_O[:3, :3]
+    return make_transform(R, [xy[0], xy[1], obj.T_W_O[2, 3]])
+
+
+def _pick_place(
+    ch: Choreographer,
+    scene: Scene,
+    name: str,
+    leaf: str,
+    model: HandModel,
+    rng: np.random.Generator,
+    speed: float,
+    relaxed: np.ndarray,
+    *,
+    T_after: np.ndarray | None = None,
+    distance=(0.17, 0.24),
+    accept: Callable | None = None,
+) -> tuple[_Subtask, Scene]:
+    """One subtask: reach, grasp, lift, transport, place, release, withdraw."""
+    obj = scene.get(name)
+    grasp = synthesize_grasp(leaf, scene, name, model, rng, accept=accept)
+    t_grasp = ch.reach(
+        grasp.T_W_H,
+        grasp.open_glove,
+        grasp.glove,
+        grasp.approach_W,
+        rng.uniform(1.1, 1.6) / speed,
+        close_lag=rng.uniform(0.15, 0.3) / speed,
+    )
+    ch.hold(rng.uniform(0.2, 0.45) / speed, still=True)
+    if T_after is None:
+        others = [o for o in scene.objects if o.shape.name != name]
+        xy = S.free_spot(obj.shape, obj.T_W_O[:2, 3], distance, others, rng)
+        T_after = _place_pose(obj, xy, rng)
+    T_H_O = invert_transform(grasp.T_W_H) @ obj.T_W_O
+    T_place = T_after @ invert_transform(T_H_O)
+    tallest = max([o.shape.height for o in scene.objects if o.shape.name != name], default=0.0)
+    lift = max(rng.uniform(0.06, 0.1), tallest + 0.03 - 0.0)
+    ch.move(T_place, rng.uniform(1.6, 2.4) / speed, carry=name, lift_m=lift)
+    ch.hold(rng.uniform(0.2, 0.4) / speed, still=True)
+    t_release = ch.time
+    _retreat(ch, grasp, rng, speed, relaxed)
+    sub = _Subtask(name, leaf, t_grasp, t_release, obj.T_W_O.copy(), grasp)
+    return sub, scene.replaced(name, T_after)
+
+
+def _begin(scene: Scene, rng, cfg: SimulationConfig):
+    model = HandModel(
+        hand_length=_draw(cfg.hand_length, rng), hand_breadth=_draw(cfg.hand_breadth, rng)
+    )
+    relaxed = _relaxed(rng)
+    ch = Choreographer(
+        _rest_pose(rng), relaxed, {o.shape.name: o.T_W_O for o in scene.objects}, cfg.fine_rate_hz
+    )
+    ch.hold(rng.uniform(0.6, 1.0) / cfg.speed)
+    return model, relaxed, ch
+
+
+def _end(ch: Choreographer, rng, cfg: SimulationConfig, relaxed) -> None:
+    ch.move(_rest_pose(rng), rng.uniform(1.0, 1.4) / cfg.speed, glove_target=relaxed)
+    ch.hold(rng.uniform(0.5, 0.9) / cfg.speed)
+
+
+def _upright(rng, x, y, yaw=None) -> np.ndarray:
+    yaw = rng.uniform(-np.pi, np.pi) if yaw is None else yaw
+    return make_transform(rot_z(yaw), [x, y, 0.0])
+
+
+def _facing(rng, x, y, spread=0.4) -> np.ndarray:
+    """Object yaw with its x axis roughly along world +y (away from the subject)."""
+    return _upright(rng, x, y, np.pi / 2 + rng.uniform(-spread, spread))
+
+
+# --------------------------------------------------------------------------------------------
+# objects per leaf
+
+
+def _object_for_leaf(leaf: str, rng: np.random.Generator, name: str | None = None):
+    if leaf.startswith("volar.cylindrical") or leaf == "none":
+        r = rng.uniform(0.035, 0.045) if leaf.endswith("type1") else rng.uniform(0.025, 0.04)
+        return S.cylinder_shape(name or "cylinder", r, rng.uniform(0.12, 0.16))
+    if leaf == "volar.spherical":
+        return S.sphere_shape(name or "ball", rng.uniform(0.04, 0.055))
+    if leaf.startswith("nonvolar.fingertip.prismatic."):
+        n = int(leaf[-1])
+        sy = {2: (0.03, 0.04), 3: (0.045, 0.055), 4: (0.065, 0.075), 5: (0.095, 0.11)}[n]
+        size = (rng.uniform(0.03, 0.05), rng.uniform(*sy), rng.uniform(0.045, 0.06))
+        return S.box_shape(name or "block", size)
+    if leaf.endswith("tripod"):
+        return S.cylinder_shape(name or "disc", rng.uniform(0.02, 0.028), rng.uniform(0.03, 0.04))
+    if leaf.endswith("disc"):
+        return S.cylinder_shape(
+            name or "disc", rng.uniform(0.032, 0.045), rng.uniform(0.028, 0.035)
+        )
+    if leaf.endswith("prismatic_pinch"):
+        return S.stick_shape(name or "stick", rng.uniform(0.22, 0.26), rng.uniform(0.022, 0.03))
+    if leaf.endswith("hook"):
+        body = (rng.uniform(0.17, 0.2), rng.uniform(0.08, 0.1), rng.uniform(0.06, 0.08))
+        return S.toolbox_shape(name or "toolbox", body, 0.02, rng.uniform(0.055, 0.07), 0.02)
+    if leaf.endswith("lateral_pinch"):
+        size = (rng.uniform(0.025, 0.035), rng.uniform(0.002, 0.003), rng.uniform(0.05, 0.065))
+        return S.box_shape(name or "key", size, kind="key")
+    if leaf == "unknown":
+        size = (rng.uniform(0.06, 0.09), rng.uniform(0.06, 0.09), rng.uniform(0.05, 0.08))
+        return S.box_shape(name or "box", size)
+    raise SimulationError(f"no object for leaf {leaf!r}")
+
+
+# --------------------------------------------------------------------------------------------
+# scenarios
+
+
+def _leaf_scenario(leaf: str) -> Callable:
+    def build(rng: np.random.Generator, cfg: SimulationConfig) -> _Build:
+        shape = _object_for_leaf(leaf, rng)
+        x, y = rng.uniform(-0.12, 0.05), rng.uniform(0.08, 0.16)
+        objs = [PlacedObject(shape, _facing(rng, x, y))]
+        if leaf.endswith("lateral_pinch"):
+            kx, ky, _ = shape.dims["size"]
+            hold_h = rng.uniform(0.015, 0.022)
+            holders = []
+            for k, (hx, hy) in enumerate(
+                [(x, y), (x + rng.uniform(0.17, 0.22), y + rng.uniform(-0.03, 0.03))]
+            ):
+                hs = S.holder_shape(f"holder{k + 1}", kx + 0.002, ky + 0.001, hold_h)
+                holders.append(
+                    PlacedObject(hs, make_transform(objs[0].T_W_O[:3, :3], [hx, hy, 0.0]))
+                )
+            objs += holders
+        scene = Scene(tuple(objs))
+        model, relaxed, ch = _begin(scene, rng, cfg)
+        name = shape.name
+        if leaf == "none":
+            grasp = synthesize_grasp(leaf, scene, name, model, rng)
+            t_g = ch.reach(
+                grasp.T_W_H,
+                grasp.open_glove,
+                grasp.glove,
+                grasp.approach_W,
+                rng.uniform(1.1, 1.6) / cfg.speed,
+                close_lag=0.25 / cfg.speed,
+            )
+            ch.hold(rng.uniform(0.3, 0.6) / cfg.speed)
+            t_r = ch.time
+            _retreat(ch, grasp, rng, cfg.speed, relaxed)
+            subs = [_Subtask(name, leaf, t_g, t_r, objs[0].T_W_O.copy(), grasp)]
+        elif leaf == "unknown":
+            grasp = synthesize_grasp(leaf, scene, name, model, rng)
+            t_g = ch.reach(
+                grasp.T_W_H,
+                grasp.open_glove,
+                grasp.glove,
+                grasp.approach_W,
+                rng.uniform(1.1, 1.6) / cfg.speed,
+                close_lag=0.15 / cfg.speed,
+            )
+            ch.hold(rng.uniform(0.15, 0.3) / cfg.speed, still=True)
+            T = ch.T_W_H.copy()
+            push = grasp.extra["push_dir"] * rng.uniform(0.08, 0.15)
+            T[:3, 3] += push
+            ch.move(T, rng.uniform(1.2, 1.8) / cfg.speed, carry=name, carry_mode="translate")
+            ch.hold(rng.uniform(0.2, 0.35) / cfg.speed, still=True)
+            t_r = ch.time
+            _retreat(ch, grasp, rng, cfg.speed, relaxed)
+            subs = [_Subtask(name, leaf, t_g, t_r, objs[0].T_W_O.copy(), grasp)]
+        elif leaf.endswith("lateral_pinch"):
+            h2 = objs[2].T_W_O
+            T_after = make_transform(h2[:3, :3], [h2[0, 3], h2[1, 3], 0.0])
+            sub, scene = _pick_place(
+                ch, scene, name, leaf, model, rng, cfg.speed, relaxed, T_after=T_after
+            )
+            subs = [sub]
+        else:
+            sub, scene = _pick_place(ch, scene, name, leaf, model, rng, cfg.speed, relaxed)
+            subs = [sub]
+        _end(ch, rng, cfg, relaxed)
+        motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
+        desc = f"{leaf} grasp of the {shape.kind} {name!r}"
+        return _Build(desc, Scene(tuple(objs)), motion, subs, model)
+
+    return build
+
+
+def _paper_cylinder(rng, cfg) -> _Build:
+    shape = S.cylinder_shape("cylinder", rng.uniform(0.028, 0.04), rng.uniform(0.12, 0.16))
+    obj = PlacedObject(shape, _upright(rng, rng.uniform(-0.1, 0.05), rng.uniform(0.08, 0.15)))
+    scene = Scene((obj,))
+    model, relaxed, ch = _begin(scene, rng, cfg)
+    sub, _ = _pick_place(
+        ch,
+        scene,
+        "cylinder",
+        "volar.cylindrical.type2",
+        model,
+        rng,
+        cfg.speed,
+        relaxed,
+        distance=(0.18, 0.22),
+    )
+    _end(ch, rng, cfg, relaxed)
+    motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
+    desc = "pick up the cylinder with a power grasp and place it about 20 cm away"
+    return _Build(desc, scene, motion, [sub], model)
+
+
+def _stick_accept(geom: G.GraspGeometry) -> list[str]:
+    """Paper: five fingertips on the stick, the fingers' middle segments within 1 cm."""
+    out = []
+    if len(geom.digits()) != 5:
+        out.append(f"{len(geom.digits())} digits touch, expected 5")
+    if not all(geom.touching[s] for s in G.DISTAL):
+        out.append("not every fingertip touches")
+    if sum(geom.touching[s] for s in (5, 8, 11, 14)) < 3:
+        out.append("fewer than 3 middle segments within 1 cm")
+    return out
+
+
+def _paper_stick(rng, cfg) -> _Build:
+    width = rng.uniform(0.022, 0.028)
+    stick = S.stick_shape("stick", rng.uniform(0.23, 0.27), width)
+    hole = width + 2 * rng.uniform(0.004, 0.007)
+    castle = S.castle_shape(
+        "castle",
+        hole,
+        rng.uniform(0.018, 0.025),
+        rng.uniform(0.045, 0.055),
+        tower=rng.uniform(0.0, 0.015),
+    )
+    s_obj = PlacedObject(
+        stick, _facing(rng, rng.uniform(-0.12, -0.02), rng.uniform(0.06, 0.12), 0.3)
+    )
+    for _ in range(200):
+        cx = s_obj.T_W_O[0, 3] + rng.uniform(0.16, 0.24)
+        cy = s_obj.T_W_O[1, 3] + rng.uniform(-0.02, 0.08)
+        c_obj = PlacedObject(castle, _upright(rng, cx, cy, rng.uniform(-0.4, 0.4)))
+        ends = [
+            s_obj.T_W_O[:2, 3] + sgn * stick.dims["size"][0] / 2 * s_obj.T_W_O[:2, 0]
+            for sgn in (-1, 1)
+        ]
+        if (
+            min(np.linalg.norm(e - c_obj.T_W_O[:2, 3]) for e in ends)
+            > castle.footprint_radius + 0.05
+        ):
+            break
+    scene = Scene((s_obj, c_obj))
+    model, relaxed, ch = _begin(scene, rng, cfg)
+    leaf = "nonvolar.composite.prismatic_pinch"
+    L = stick.dims["size"][0]
+    for _ in range(10):
+        grasp = synthesize_grasp(
+            leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=150
+        )
+        T_H_O = invert_transform(grasp.T_W_H) @ s_obj.T_W_O
+        low = grasp.extra["low_end"]
+        # Stand the stick up in the hole, low end down, choosing the yaw that keeps the
+        # fingers pointing away from the subject.
+        best = None
+        for psi in np.linspace(-np.pi, np.pi, 73):
+            R0 = rot_z(psi) @ rot_y(low * np.pi / 2)
+            R_W_H = R0 @ T_H_O[:3, :3].T
+            score = R_W_H[:, 0] @ np.array([0, 1.0, 0]) + 0.5 * R_W_H[:, 1] @ np.array([0, 0, 1.0])
+            if best is None or score > best[0]:
+                best = (score, R0)
+        R_after = best[1]
+        hole_W = c_obj.T_W_O[:3, 3]
+        end_O = np.array([low * L / 2, 0.0, width / 2])
+        T_after = make_transform(R_after, hole_W - R_after @ end_O)
+        T_place = T_after @ invert_transform(T_H_O)
+        clear = G.segment_distances(
+            G.hand_segments_W(model, grasp.glove, T_place),
+            lambda p: scene.obstacle_sdf(p, ("stick",)),
+        )[0].min()
+        if clear > 0.012:
+            break
+    else:
+        raise SimulationError("no stick grasp leaves the hand clear of the castle at insertion")
+    t_grasp = ch.reach(
+        grasp.T_W_H,
+        grasp.open_glove,
+        grasp.glove,
+        grasp.approach_W,
+        rng.uniform(1.1, 1.6) / cfg.speed,
+        close_lag=rng.uniform(0.15, 0.3) / cfg.speed,
+    )
+    ch.hold(rng.uniform(0.2, 0.45) / cfg.speed, still=True)
+    above = T_place.copy()
+    above[2, 3] += castle.height + rng.uniform(0.02, 0.04)
+    ch.move(above, rng.uniform(1.8, 2.5) / cfg.speed, carry="stick", lift_m=0.06)
+    ch.hold(rng.uniform(0.1, 0.25) / cfg.speed, carry="stick")
+    ch.move(T_place, rng.uniform(0.8, 1.2) / cfg.speed, carry="stick")
+    ch.hold(rng.uniform(0.2, 0.4) / cfg.speed, still=True)
+    t_release = ch.time
+    _retreat(ch, grasp, rng, cfg.speed, relaxed)
+    _end(ch, rng, cfg, relaxed)
+    motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
+    sub = _Subtask("stick", leaf, t_grasp, t_release, s_obj.T_W_O.copy(), grasp)
+    desc = "pick up the stick with the fingertips and insert it through the hole of the castle"
+    return _Build(desc, scene, motion, [sub], model)
+
+
+def _paper_screw(rng, cfg) -> _Build:
+    r_cap = rng.uniform(0.03, 0.04)
+    jar = S.jar_shape("jar", r_cap - rng.uniform(0.002, 0.004), rng.uniform(0.08, 0.11))
+    cap = S.cylinder_shape("cap", r_cap, rng.uniform(0.022, 0.03))
+    x, y = rng.uniform(-0.08, 0.05), rng.uniform(0.08, 0.14)
+    jar_obj = PlacedObject(jar, _upright(rng, x, y))
+    cap_obj = PlacedObject(
+        cap, make_transform(rot_z(rng.uniform(-np.pi, np.pi)), [x, y, jar.height])
+    )
+    scene = Scene((jar_obj, cap_obj))
+    model, relaxed, ch = _begin(scene, rng, cfg)
+    leaf = "nonvolar.fingertip.circular.disc"
+    for _ in range(40):
+        stroke = np.radians(rng.uniform(40, 65))
+        thetas = np.linspace(stroke / 2, -stroke / 2, 9)  # tightening: clockwise from above
+        grasp = synthesize_grasp(leaf, scene, "cap", model, rng)
+        configs = G.screw_configurations(model, grasp, cap_obj, scene, thetas)
+        # The grasp (first stroke's start) must be a disc grasp; along the stroke the
+        # fingertips must stay on the cap without penetrating it.
+        problems = G.leaf_problems(
+            leaf, G.grasp_geometry(model, configs[0], grasp.T_W_H, cap_obj, scene)
+        )
+        for gl in configs[[4, -1]]:
+            geom = G.grasp_geometry(model, gl, grasp.T_W_H, cap_obj, scene)
+            if geom.penetration > 0.001 or len(geom.digits()) < 3 or geom.touching[0]:
+                problems.append(f"stroke loses the cap: digits {geom.digits()}")
+        if not problems:
+            break
+    else:
+        raise SimulationError(f"no disc grasp of the cap follows the stroke: {problems}")
+    opening = np.zeros(len(GLOVE18_COLUMNS))
+    for name in ("index_mcp", "middle_mcp", "ring_mcp", "little_mcp", "thumb_mcp"):
+        opening[G.COL[name]] = -np.radians(rng.uniform(10, 16))
+    for name in ("index_pip", "middle_pip", "ring_pip", "little_pip", "thumb_ip"):
+        opening[G.COL[name]] = -np.radians(rng.uniform(12, 20))
+    for name in ("middle_index_abduction", "ring_middle_abduction", "little_ring_abduction"):
+        opening[G.COL[name]] = np.radians(rng.uniform(6, 10))
+    opening[G.COL["thumb_abduction"]] = np.radians(rng.uniform(8, 14))
+    geom0 = G.grasp_geometry(model, configs[0], grasp.T_W_H, cap_obj, scene)
+    first = Grasp(leaf, "cap", grasp.T_W_H, configs[0], grasp.open_glove, grasp.approach_W, geom0)
+    t_grasp = ch.reach(
+        grasp.T_W_H,
+        grasp.open_glove,
+        configs[0],
+        grasp.approach_W,
+        rng.uniform(1.1, 1.6) / cfg.speed,
+        close_lag=rng.uniform(0.2, 0.3) / cfg.speed,
+    )
+    freq = rng.uniform(0.5, 1.0) * cfg.speed
+    n_cycles = int(rng.integers(6, 10))
+    period = 1.0 / freq
+    dt = 1.0 / cfg.fine_rate_hz
+    t_rel = np.arange(1, int(round((n_cycles - 1 + 0.5) * period / dt)) + 1) * dt
+    cyc = np.floor(t_rel / period).astype(int)
+    phi = t_rel / period - cyc
+    th_grid = thetas
+
+    def glove_at(theta, open_w):
+        g = np.stack(
+            [np.interp(-theta, -th_grid, configs[:, j]) for j in range(configs.shape[1])], axis=1
+        )
+        return g + open_w[:, None] * opening[None]
+
+    stroke_s = min_jerk(phi / 0.5)
+    in_stroke = phi < 0.5
+    theta = np.where(in_stroke, thetas[0] + (thetas[-1] - thetas[0]) * stroke_s, thetas[-1])
+    ret = min_jerk((phi - 0.62) / 0.26)
+    theta = np.where(phi >= 0.62, thetas[-1] + (thetas[0] - thetas[-1]) * ret, theta)
+    open_w = np.where(phi < 0.5, 0.0, np.where(phi < 0.62, min_jerk((phi - 0.5) / 0.12), 1.0))
+    open_w = np.where(phi >= 0.88, 1.0 - min_jerk((phi - 0.88) / 0.12), open_w)
+    gloves = glove_at(theta, open_w)
+    turned = cyc * (thetas[-1] - thetas[0]) + np.where(
+        in_stroke, theta - thetas[0], thetas[-1] - thetas[0]
+    )
+    axis_T = cap_obj.T_W_O
+    poses = np.repeat(axis_T[None], len(t_rel), 0)
+    poses[:, :3, :3] = axis_T[:3, :3] @ rot_z(turned)
+    ch.explicit("cap", t_rel, gloves, poses)
+    t_release = ch.time
+    _retreat(ch, first, rng, cfg.speed, relaxed)
+    _end(ch, rng, cfg, relaxed)
+    motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
+    total = float(abs(turned[-1]))
+    rep = {
+        "start_time": t_grasp,
+        "end_time": t_release,
+        "frequency_hz": freq,
+        "cycles": n_cycles,
+        "turned_deg": float(np.degrees(total)),
+    }
+    sub = _Subtask("cap", leaf, t_grasp, t_release, cap_obj.T_W_O.copy(), first, "distal", rep)
+    desc = f"turn the cap of the jar with the fingertips, {n_cycles} strokes"
+    return _Build(desc, scene, motion, [sub], model)
+
+
+def _ntask(rng, cfg) -> _Build:
+    leaves = [
+        "volar.cylindrical.type2",
+        "nonvolar.fingertip.prismatic.4",
+        "volar.spherical",
+        "nonvolar.fingertip.circular.disc",
+    ]
+    k = int(rng.integers(2, 4))
+    chosen = list(rng.choice(len(leaves), size=k, replace=False))
+    shapes = [_object_for_leaf(leaves[i], rng, name=f"obj{j}") for j, i in enumerate(chosen)]
+    objs = []
+    for s in shapes:
+        fixed = objs
+        T = S.place_on_table([s], rng, region=((-0.25, 0.2), (0.02, 0.25)), gap=0.1, fixed=fixed)[0]
+        T = make_transform(rot_z(np.pi / 2 + rng.uniform(-0.4, 0.4)), T[:3, 3])
+        objs.append(PlacedObject(s, T))
+    scene = Scene(tuple(objs))
+    model, relaxed, ch = _begin(scene, rng, cfg)
+    n_sub = int(rng.integers(max(2, k), 5))
+    order = [j % k for j in range(n_sub)]
+    subs = []
+    for j in order:
+        sub, scene = _pick_place(
+            ch,
+            scene,
+            shapes[j].name,
+            leaves[chosen[j]],
+            model,
+            rng,
+            cfg.speed,
+            relaxed,
+            distance=(0.15, 0.25),
+        )
+        subs.append(sub)
+        ch.hold(rng.uniform(0.3, 0.8) / cfg.speed)
+    _end(ch, rng, cfg, relaxed)
+    motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
+    desc = f"{n_sub}-task: move {k} objects in turn"
+    return _Build(desc, Scene(tuple(objs)), motion, subs, model)
+
+
+_BUILDERS: dict[str, tuple[str, Callable]] = {
+    "paper-cylinder": (
+        "cylinder picked up with a coal-hammer power grasp, placed ~20 cm away",
+        _paper_cylinder,
+    ),
+    "paper-stick": (
+        "stick picked up with five fingertips and inserted through a castle's hole",
+        _paper_stick,
+    ),
+    "paper-screw": (
+        "a cap turned by the fingertips in repeated strokes (distal motion)",
+        _paper_screw,
+    ),
+    "ntask": ("2-4 subtasks moving 2-3 objects in sequence", _ntask),
+}
+for _leaf in G.LEAVES:
+    _BUILDERS[f"grasp-{_leaf}"] = (
+        f"one pick-and-place (or touch) with a {_leaf} grasp",
+        _leaf_scenario(_leaf),
+    )
+
+SCENARIOS: dict[str, str] = {k: v[0] for k, v in _BUILDERS.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# sensors, rendering, truth, bundle
+
+
+def _csv_bytes(header, columns) -> bytes:
+    buf = io.StringIO()
+    buf.write(",".join(header) + "\n")
+    data = np.column_stack(columns)
+    np.savetxt(buf, data, delimiter=",", fmt="%.9g")
+    return buf.getvalue().encode()
+
+
+def _pose_rows(t: np.ndarray, T: np.ndarray) -> bytes:
+    p, q = pos_quat_wxyz_from_transform(T)
+    return _csv_bytes(("t", "x", "y", "z", "qw", "qx", "qy", "qz"), [t, p, q])
+
+
+def _calibration(rng, model: HandModel):
+    a = rng.uniform(-np.pi, np.pi)
+    T_W_S = make_transform(
+        rot_z(a), [rng.uniform(-0.3, 0.3), rng.uniform(0.35, 0.5), rng.uniform(-0.08, -0.03)]
+    )
+    p_H_R = np.array(
+        [
+            rng.uniform(0.03, 0.05) * model.hand_length / 0.19,
+            rng.uniform(-0.005, 0.005),
+            model.palm_half_thickness + rng.uniform(0.008, 0.012),
+        ]
+    )
+    R_H_R = rot_z(np.radians(rng.uniform(-10, 10))) @ rot_x(np.pi)
+    T_H_R = make_transform(R_H_R, p_H_R)
+    return T_W_S, invert_transform(T_H_R)
+
+
+def _dominant_motion(sub: _Subtask) -> str:
+    return sub.motion
+
+
+def _render(scene: Scene, poses: dict, intr, T_W_C, rng, cfg, noise, dropout) -> np.ndarray:
+    meshes = [o.shape.mesh.copy().apply_transform(poses[o.shape.name]) for o in scene.objects]
+    return render_depth(
+        meshes,
+        intr,
+        T_W_C,
+        table_height=0.0,
+        rng=rng,
+        depth_noise_m=noise,
+        dropout=dropout,
+        depth_scale=0.0001,
+    )
+
+
+def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: SimulationConfig, seed: int):
+    m = build.motion
+    model = build.model
+    T_W_S, T_R_H = _calibration(rng, model)
+    T_S_R = invert_transform(T_W_S) @ m.T_W_H @ invert_transform(T_R_H)
+    sensor_W = (m.T_W_H @ invert_transform(T_R_H))[:, :3, 3]
+    centres = np.stack(
+        [m.object_poses[o.shape.name][:, :3, 3] for o in build.scene0.objects], axis=1
+    ) + np.array([0.0, 0.0, 0.03])
+    bias_deg, bias_r = _draw(cfg.bias_deg, rng), _draw(cfg.bias_radius_m, rng)
+    bias_W = metal_bias(sensor_W, centres, bias_deg, bias_r, rng, t=m.t)
+    bias_S = bias_W @ T_W_S[:3, :3]  # rotation vectors into the source frame
+    noise = {
+        "glove_rate_hz": _draw(cfg.glove_rate_hz, rng),
+        "glove_deg": _draw(cfg.glove_noise_deg, rng),
+        "tracker_rate_hz": _draw(cfg.tracker_rate_hz, rng),
+        "tracker_position_m": _draw(cfg.tracker_position_noise_m, rng),
+        "tracker_orientation_deg": _draw(cfg.tracker_orientation_noise_deg, rng),
+        "tracker_bias_max_deg": bias_deg,
+        "tracker_bias_radius_m": bias_r,
+        "glove_drop_fraction": _draw(cfg.drop_fraction, rng),
+        "tracker_drop_fraction": _draw(cfg.drop_fraction, rng),
+        "glove_start_s": _draw(cfg.start_offset_s, rng),
+        "tracker_start_s": _draw(cfg.start_offset_s, rng),
+        "depth_noise_m": _draw(cfg.depth_noise_m, rng),
+        "depth_dropout": _draw(cfg.depth_dropout, rng),
+    }
+    glove = sample_glove(
+        m.t,
+        m.glove,
+        rate_hz=noise["glove_rate_hz"],
+        noise_deg=noise["glove_deg"],
+        start_offset_s=noise["glove_start_s"],
+        drop_fraction=noise["glove_drop_fraction"],
+        rng=rng,
+    )
+    tracker = sample_tracker(
+        m.t,
+        T_S_R,
+        rate_hz=noise["tracker_rate_hz"],
+        position_noise_m=noise["tracker_position_m"],
+        orientation_noise_deg=noise["tracker_orientation_deg"],
+        bias=bias_S,
+        start_offset_s=noise["tracker_start_s"],
+        drop_fraction=noise["tracker_drop_fraction"],
+        rng=rng,
+        T_world_source=T_W_S,
+        T_sensor_hand=T_R_H,
+    )
+    centre = np.mean([o.T_W_O[:3, 3] for o in build.scene0.objects], axis=0)
+    intr, T_W_C = default_camera(
+        look_at=(centre[0], centre[1] + 0.05, 0.0),
+        distance=_draw(cfg.camera_distance_m, rng),
+        elevation_deg=_draw(cfg.camera_elevation_deg, rng),
+        azimuth_deg=-90.0 + rng.uniform(-15, 15),
+        width=cfg.image_width,
+        height=cfg.image_height,
+        fx=525.0 * cfg.image_width / 640,
+        fy=525.0 * cfg.image_width / 640,
+    )
+    before = {k: v[0] for k, v in m.object_poses.items()}
+    after = {k: v[-1] for k, v in m.object_poses.items()}
+    images = []
+    for role, poses in (("before", before), ("after", after)):
+        depth = _render(
+            build.scene0,
+            poses,
+            intr,
+            T_W_C,
+            rng,
+            cfg,
+            noise["depth_noise_m"],
+            noise["depth_dropout"],
+        )
+        images.append(DepthImage(role, depth, 0.0001, intr, T_W_C))
+    objects = [ObjectModel(o.shape.name, o.shape.mesh) for o in build.scene0.objects]
+    extra = {"truth/hand.csv": _pose_rows(m.t, m.T_W_H)}
+    extra["truth/glove.csv"] = _csv_bytes(("t",) + GLOVE18_COLUMNS, [m.t, np.degrees(m.glove)])
+    subtasks = []
+    for k, sub in enumerate(build.subtasks):
+        i0 = int(np.searchsorted(m.t, sub.grasp_time - 1e-9))
+        i1 = int(np.searchsorted(m.t, sub.release_time - 1e-9))
+        P = m.object_poses[sub.object]
+        file = f"truth/object_{k}.csv"
+        extra[file] = _pose_rows(m.t[i0 : i1 + 1], P[i0 : i1 + 1])
+        geom = sub.grasp.geometry if sub.grasp is not None else None
+        entry = {
+            "object": sub.object,
+            "grasp_time": float(m.t[i0]),
+            "release_time": float(m.t[i1]),
+            "grasp": sub.leaf,
+            "grasp_class": None
+            if sub.leaf in ("none", "unknown")
+            else ("power" if sub.leaf.startswith("volar.") else "precision"),
+            "T_world_object_before": P[i0],
+            "T_world_object_after": P[i1],
+            "T_world_hand_grasp": m.T_W_H[i0],
+            "glove_grasp_deg": dict(
+                zip(GLOVE18_COLUMNS, np.degrees(m.glove[i0]).round(4).tolist(), strict=True)
+            ),
+            "repetitive": sub.repetitive,
+            "motion": {"dominant": _dominant_motion(sub), "trajectory_file": file},
+        }
+        if geom is not None:
+            entry["touching_segments"] = list(geom.touching_names())
+            entry["segment_distances_m"] = dict(
+                zip(G.SEGMENT_NAMES, geom.distance.round(6).tolist(), strict=True)
+            )
+        subtasks.append(entry)
+    truth = {
+        "format": "grasptrace-truth/1",
+        "scenario": name,
+        "seed": int(seed),
+        "description": build.description,
+        "subtasks": subtasks,
+        "noise": noise,
+        "subject": {"hand_length": model.hand_length, "hand_breadth": model.hand_breadth},
+        "calibration": {"T_world_source": T_W_S, "T_sensor_hand": T_R_H},
+        "hand_trajectory_file": "truth/hand.csv",
+        "glove_trajectory_file": "truth/glove.csv",
+        "fine_rate_hz": cfg.fine_rate_hz,
+    }
+    return dict(
+        hand="right",
+        description=build.description,
+        subject={"hand_length": model.hand_length, "hand_breadth": model.hand_breadth},
+        glove=glove,
+        tracker=tracker,
+        range_images=images,
+        objects=objects,
+        truth=truth,
+        extra_files=extra,
+        source={"simulator": "grasptrace.simulate", "scenario": name, "seed": int(seed)},
+    )
+
+
+def _config(overrides: dict) -> SimulationConfig:
+    names = {f.name for f in dataclasses.fields(SimulationConfig)}
+    bad = sorted(set(overrides) - names)
+    if bad:
+        raise SimulationError(
+            f"unknown simulation override(s) {bad}; expected some of {sorted(names)}"
+        )
+    try:
+        return dataclasses.replace(SimulationConfig(), **overrides)
+    except TypeError as exc:
+        raise SimulationError(f"bad simulation override: {exc}") from exc
+
+
+def simulate(
+    scenario: str, out_dir, *, seed: int = 0, overwrite: bool = False, **overrides
+) -> Path:
+    """Simulate one scenario and write its recording bundle.
+
+    Parameters
+    ----------
+    scenario : str
+        A key of :data:`SCENARIOS`.
+    out_dir : path-like
+        The bundle folder to create.
+    seed : int
+        Randomizes everything; the same seed gives the same bundle.
+    overwrite : bool
+        Replace an existing bundle.
+    **overrides
+        Fields of :class:`SimulationConfig` (e.g. ``bias_deg=(3, 12)``, ``glove_noise_deg=2.0``).
+
+    Returns
+    -------
+    pathlib.Path
+        The bundle folder.
+    """
+    if scenario not in _BUILDERS:
+        raise SimulationError(f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}")
+    cfg = _config(overrides)
+    rng = np.random.default_rng([int(seed), sorted(_BUILDERS).index(scenario)])
+    build = _BUILDERS[scenario][1](rng, cfg)
+    kwargs = _assemble(scenario, build, rng, cfg, seed)
+    return write_recording(Path(out_dir), overwrite=overwrite, **kwargs)
+
+
+def simulate_suite(
+    out_root, n: int, *, seed: int = 0, scenarios=None, overwrite: bool = False, **overrides
+) -> list[Path]:
+    """``n`` randomized recordings cycling through ``scenarios`` (default: all), seeds
+    ``seed``, ``seed + 1``, ...; folders ``<out_root>/<scenario>-<seed>``."""
+    names = sorted(SCENARIOS) if scenarios is None else list(scenarios)
+    out = []
+    for i in range(n):
+        sc = names[i % len(names)]
+        out.append(
+            simulate(
+                sc,
+                Path(out_root) / f"{sc}-{seed + i}",
+                seed=seed + i,
+                overwrite=overwrite,
+                **overrides,
+            )
+        )
+    return out
