@@ -319,3 +319,22 @@ def test_bundle_level_validation(tmp_path):
     with pytest.raises(OutputError, match="relative path"):
         write_recording(tmp_path / "d", keypoints=kp, extra_files={"../x": b""})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_wrist_local_keypoints_frame_round_trip(tmp_path):
+    """KeypointStream(frame="wrist") writes [keypoints] frame, which the reader honours."""
+    import numpy as np
+
+    from grasptrace.hand import glove_to_keypoints_H
+    from grasptrace.io import load_recording
+    from grasptrace.track import hand_track
+    from grasptrace.writer import KeypointStream, write_recording
+
+    t = np.arange(0, 1, 1 / 30)
+    kp = glove_to_keypoints_H(np.zeros((t.size, 18)))
+    path = write_recording(tmp_path / "k", keypoints=KeypointStream(t, kp, frame="wrist"))
+    rec = load_recording(path)
+    assert rec.meta["keypoints"]["frame"] == "wrist"
+    assert not hand_track(rec).global_motion
+    world = write_recording(tmp_path / "w", keypoints=KeypointStream(t, kp))
+    assert "frame" not in load_recording(world).meta["keypoints"]

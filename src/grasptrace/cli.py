@@ -169,6 +169,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _eprint(f"grasptrace {args.command}: interrupted")
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (`grasptrace validate ... | head`): not an error
+        try:
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the flush at exit
+        except OSError:
+            pass
+        return 0
     except Exception as exc:  # a bug of ours: say so briefly, traceback only on request
         if os.environ.get("GRASPTRACE_DEBUG"):
             raise

@@ -294,11 +294,16 @@ class KeypointStream:
         In ``units``, MediaPipe order (``KEYPOINT_NAMES``); NaN where missing.
     units : str
         ``"m"``, ``"cm"``, ``"mm"`` or ``"in"``.
+    frame : str
+        ``"world"`` (recording.md v1) or ``"wrist"``: keypoints in a wrist-local frame with the
+        global motion removed (grasptrace's documented addition, written as
+        ``[keypoints] frame``).
     """
 
     t: np.ndarray
     keypoints: np.ndarray
     units: str = "m"
+    frame: str = "world"
 
     def __post_init__(self) -> None:
         t = _times(self.t, "keypoints t")
@@ -308,6 +313,7 @@ class KeypointStream:
             raise _fail("keypoints", f"(n, {len(KEYPOINT_NAMES)}, 3)", f"shape {kp.shape}")
         _no_inf(kp, "keypoints")
         _choice(self.units, LENGTH_UNITS, "keypoints units")
+        _choice(self.frame, ("world", "wrist"), "keypoints frame")
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "keypoints", kp)
 
@@ -693,6 +699,8 @@ def _build(
         flat = keypoints.keypoints.reshape(len(keypoints.t), -1)
         rel = put("keypoints.csv", _format_csv(header, [keypoints.t, *flat.T]), "keypoints")
         doc["keypoints"] = {"file": rel, "units": keypoints.units}
+        if keypoints.frame != "world":
+            doc["keypoints"]["frame"] = keypoints.frame
     ranges = []
     for img in range_images:
         if isinstance(img, DepthImage):

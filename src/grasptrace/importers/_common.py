@@ -8,15 +8,13 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
-import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from grasptrace.errors import ImportFormatError, OutputError
+from grasptrace.errors import ImportFormatError
 from grasptrace.hand import KEYPOINT_INDEX, HandModel
 from grasptrace.transforms import apply_transform
 
@@ -184,70 +182,32 @@ def write_bundle(
     overwrite: bool = False,
     **kwargs: Any,
 ) -> pathlib.Path:
-    """Write a bundle with :func:`grasptrace.writer.write_recording`, adding ``[keypoints] frame``.
-
-    The writer of recording.md v1 has no ``frame`` key; for ``frame = "wrist"`` the bundle is
-    written into a temporary folder beside ``out``, the key is added to its ``recording.toml``
-    and the folder is renamed into place, so a reader never sees a half-made bundle.
+    """Write a bundle with :func:`grasptrace.writer.write_recording`.
 
     Parameters
     ----------
     out : path-like
         The bundle folder.
     frame : {"world", "wrist"}
-        The frame of the keypoints.
+        The frame of the keypoints (``[keypoints] frame``).
     overwrite : bool
         Replace an existing bundle (a folder with ``recording.toml``, or an empty folder).
     **kwargs
-        Passed to ``write_recording``.
+        Passed to ``write_recording``; ``keypoints`` is a ``KeypointStream``.
 
     Returns
     -------
     pathlib.Path
     """
+    import dataclasses
+
     from grasptrace.writer import write_recording
 
-    out = pathlib.Path(out)
-    if frame == "world":
-        return write_recording(out, overwrite=overwrite, **kwargs)
-    if frame != "wrist":
+    if frame not in ("world", "wrist"):
         raise ImportFormatError(f"keypoint frame must be 'world' or 'wrist', found {frame!r}")
-    if out.exists() or out.is_symlink():
-        if not overwrite:
-            raise OutputError(f"{out}: already exists (use --force to replace it)")
-        if out.is_symlink() or not out.is_dir():
-            raise OutputError(f"{out}: exists and is not a folder; refusing to replace it")
-        if not (out / "recording.toml").is_file() and any(out.iterdir()):
-            raise OutputError(f"{out}: exists and is not a recording; refusing to replace it")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        work = pathlib.Path(tempfile.mkdtemp(prefix=f".{out.name}.import-", dir=out.parent))
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot create a temporary folder beside it: {exc}") from exc
-    try:
-        tmp = write_recording(work / "bundle", **kwargs)
-        toml_path = tmp / "recording.toml"
-        text = toml_path.read_text(encoding="utf-8")
-        marker = '[keypoints]\nfile = "keypoints.csv"\n'
-        if marker not in text:
-            raise OutputError(f"{out}: unexpected recording.toml layout from the writer")
-        text = text.replace(marker, marker + 'frame = "wrist"\n', 1)
-        toml_path.write_text(text, encoding="utf-8")
-        old = None
-        if out.exists():
-            old = work / "old"
-            os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except OSError:
-            if old is not None:
-                os.rename(old, out)
-            raise
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot write the recording: {exc}") from exc
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    return out
+    if kwargs.get("keypoints") is not None:
+        kwargs["keypoints"] = dataclasses.replace(kwargs["keypoints"], frame=frame)
+    return write_recording(out, overwrite=overwrite, **kwargs)
 
 
 def source_table(
