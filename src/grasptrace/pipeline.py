@@ -373,6 +373,15 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
 
     # ---- repetitive motion
     rep = None
+    if seg.n == 0 and not track.global_motion:
+        # [ours] wrist-local keypoints give no phases; the spectrogram of the fingertip polygon
+        # area is still computed, over the whole recording, and reported as such.
+        rep = detect_repetition(track.t, profiles.area, [(track.t[0], track.t[-1])],
+                                config.repetition)  # fmt: skip
+        warnings += list(rep.warnings)
+        warnings.append(
+            "no phases without hand motion: repetition was analysed over the whole recording"
+        )
     if seg.n:
         intervals = [st.manipulation for st in seg.subtasks]
         rep = detect_repetition(track.t, profiles.area, intervals, config.repetition)

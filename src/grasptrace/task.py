@@ -114,11 +114,23 @@ def task_document(analysis) -> dict:
             "hand_source": analysis.track.source,
         },
         "subtasks": subtasks,
+        "repetitive_whole_recording": _whole_recording_repetition(analysis),
         "warnings": list(analysis.warnings),
         "parameters": config_to_dict(analysis.config),
         "provenance": _provenance(rec),
         "timings_s": {k: round(v, 4) for k, v in analysis.timings.items()},
     }
+
+
+def _whole_recording_repetition(analysis) -> list | None:
+    """Repetitive intervals found over the whole recording when there are no phases."""
+    if analysis.subtasks or analysis.repetition is None:
+        return None
+    return [
+        {"start": _num(iv.start), "end": _num(iv.end), "frequency_hz": _num(iv.frequency_hz),
+         "cycles": _num(iv.cycles)}
+        for iv in analysis.repetition.intervals
+    ]  # fmt: skip
 
 
 def phase_labels(analysis) -> np.ndarray:
