@@ -378,7 +378,7 @@ def _paper_stick(rng, cfg) -> _Build:
     L = stick.dims["size"][0]
     for _ in range(10):
         grasp = synthesize_grasp(
-            leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=150
+            leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=30
         )
         T_H_O = invert_transform(grasp.T_W_H) @ s_obj.T_W_O
         low = grasp.extra["low_end"]
