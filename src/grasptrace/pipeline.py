@@ -21,7 +21,7 @@ from grasptrace.contacts import contact_web
 from grasptrace.elevation import difference_regions, elevation_map, fit_table_plane
 from grasptrace.errors import GrasptraceError
 from grasptrace.fingers import virtual_fingers
-from grasptrace.hand import SEGMENT_INDEX
+from grasptrace.hand import SEGMENT_INDEX, TIP_INDICES
 from grasptrace.io import Recording, load_recording
 from grasptrace.motion import ObjectMotion, object_motion, propagate_correction
 from grasptrace.output import atomic_output_dir
@@ -101,7 +101,7 @@ def _region_report(result) -> dict:
 
 def _hand_point(track: HandTrack, k: int) -> np.ndarray:
     """A point standing for the hand at frame k: mean of the palm corners and fingertips."""
-    pts = np.concatenate([track.segments.palm[k], track.tips_W[k]], axis=0)
+    pts = np.concatenate([track.segments.palm[k], track.keypoints_W[k, list(TIP_INDICES)]])
     return np.nanmean(pts, axis=0)
 
 
@@ -121,6 +121,198 @@ def _track_pose(obj, t: float) -> np.ndarray:
     """The object's tracked pose at time t (nearest sample)."""
     i = int(np.clip(np.searchsorted(obj.track_t, t), 0, obj.track_t.size - 1))
     return obj.track_T_W_O[i]
+
+
+@dataclass
+class _Scene:
+    """Pass-1 scene facts shared by the subtasks."""
+
+    models: dict
+    before: object
+    after: object
+    plane: object = None
+    regions: tuple | None = None
+    used_regions: set = field(default_factory=set)
+    last_pose: dict = field(default_factory=dict)
+
+
+def _scene(recording: Recording, seg: Segmentation, config: Config, warnings: list) -> _Scene:
+    """Oriented points of the models, the table plane and the before/after difference regions."""
+    scene = _Scene(
+        models={o.name: oriented_points_from_mesh(o.mesh) for o in recording.objects},
+        before=recording.range_image("before"),
+        after=recording.range_image("after"),
+    )
+    loc = config.localization
+    if scene.before is None or not seg.n or not scene.models:
+        return scene
+    try:
+        scene.plane = fit_table_plane(
+            scene.before.points_W, rng=0, inlier_band=loc.table_inlier_band
+        )
+    except GrasptraceError as exc:
+        warnings.append(f"{scene.before.file}: no table plane found ({exc}); objects not localized")
+        return scene
+    if scene.after is None:
+        return scene
+    try:
+        m_before = elevation_map(scene.before.points_W, scene.plane, loc.cell)
+        m_after = elevation_map(scene.after.points_W, scene.plane, loc.cell)
+        scene.regions = difference_regions(
+            m_before, m_after, loc.difference_threshold, loc.min_region_cells
+        )
+    except GrasptraceError as exc:
+        warnings.append(f"elevation maps could not be compared: {exc}")
+        return scene
+    if not any(r.kind == "taken" for r in scene.regions):
+        warnings.append(
+            "the before/after elevation maps show no place an object was taken from;"
+            " objects are searched for near the hand at each grasp"
+        )
+    return scene
+
+
+def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, config: Config,
+                   sw: list):  # fmt: skip
+    """Which object subtask ``st`` moves and its pose before: (name, T_W_O, report)."""
+    hand_at_grasp = _hand_point(track, st.grasp_frame_index)
+    tracked = [o for o in recording.objects if o.track_t is not None]
+    if tracked:
+        # A measured pose track gives the pose before the task directly (recording.md).
+        d = [np.linalg.norm(_track_pose(o, st.grasp_time)[:3, 3] - hand_at_grasp)
+             for o in tracked]  # fmt: skip
+        obj = tracked[int(np.argmin(d))]
+        return obj.name, _track_pose(obj, st.pregrasp[0]), {"method": "track", "converged": True,
+                                                           "rms": None}  # fmt: skip
+    if not scene.models:
+        return None, None, None
+    # An object moved earlier and grasped again: its pose after that move [analysis.md §3.5].
+    prev = [(np.linalg.norm(T[:3, 3] - hand_at_grasp), n) for n, T in scene.last_pose.items()]
+    prev = [p for p in prev if p[0] < config.localization.hand_search_radius]
+    if prev:
+        _, name = min(prev)
+        return name, scene.last_pose[name], {"method": "previous subtask", "converged": True,
+                                             "rms": None}  # fmt: skip
+    if scene.plane is None or scene.before is None:
+        sw.append(f"subtask {st.index}: no 'before' range image with a table: object not localized")
+        return None, None, None
+    gross = None
+    if scene.regions:
+        # [ours] each taken region goes to the subtask whose hand is nearest to it at the grasp
+        cands = [
+            (np.linalg.norm((r.centroid_W - hand_at_grasp)[:2]), i)
+            for i, r in enumerate(scene.regions)
+            if r.kind == "taken" and i not in scene.used_regions
+        ]
+        if cands:
+            _, i = min(cands)
+            scene.used_regions.add(i)
+            gross = scene.regions[i].centroid_W
+    if gross is None:
+        # [ours] no difference region: the object is where the hand grasped it
+        gross = hand_at_grasp - scene.plane.normal * float(
+            scene.plane.heights(hand_at_grasp[None])[0]
+        )
+        sw.append(
+            f"subtask {st.index}: no taken region for this grasp; the object was searched for"
+            " below the hand"
+        )
+    cam = scene.before.camera_center_W
+    if cam is None:
+        cam = gross + np.array([0.0, 0.0, 1.0])
+        sw.append(f"{scene.before.file}: no camera pose; visibility assumed from above")
+    choice = localize_best(
+        scene.models, scene.before.points_W, gross, cam, scene.plane, config.registration
+    )
+    if not choice.result.converged:
+        sw.append(
+            f"subtask {st.index}: 3DTM did not converge for {choice.name!r}; its pose before"
+            " the task is uncertain"
+        )
+    return choice.name, choice.result.T_W_O, {"method": "3DTM", **_region_report(choice.result)}
+
+
+def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.ndarray,
+           config: Config, sw: list):  # fmt: skip
+    """Pass 2 at the grasp frame: (grasp block, T_W_correction, contact web or None)."""
+    k = st.grasp_frame_index
+    grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
+    obj_W = _world_points(model, T_before)
+    seg_k = track.segments.frame(k)
+    d = segment_surface_distances(seg_k, obj_W.points)[0]
+    nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
+    if nearest > config.grasp.near_object_distance:
+        sw.append(
+            f"subtask {st.index}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
+            f" {nearest * 100:.1f} cm from {name!r}: grasp 'none'"
+        )
+        return grasp, np.eye(4), None
+    T_corr = np.eye(4)
+    reo = None
+    if config.grasp.reorient:
+        reo = reorient(seg_k, track.pivot_W[k], obj_W.points, config.search)
+        T_corr = reo.T_W_correction
+        sw += list(reo.warnings)
+    seg_c = seg_k.transformed(T_corr)
+    web = contact_web(seg_c, obj_W, config.grasp.contact_tolerance)
+    vf = virtual_fingers(web, config.fingers)
+    label = classify_grasp(web, vf, seg_c, config.taxonomy)
+    grasp = grasp_block(web, vf, label)
+    if reo is not None:
+        grasp["reorientation"] = {
+            "axis": [float(x) for x in reo.axis],
+            "angle_deg": float(reo.angle_deg),
+            "cost_before": float(reo.cost_before),
+            "cost_after": float(reo.cost_after),
+            "penetration_before": float(reo.penetration_before),
+            "penetration_after": float(reo.penetration_after),
+            "feasible": bool(reo.feasible),
+            "n_feasible": int(reo.n_feasible),
+            "pivot_W": [float(x) for x in track.pivot_W[k]],
+            "T_world_correction": [[float(v) for v in row] for row in T_corr],
+        }
+    return grasp, T_corr, web
+
+
+def _track_error(obj, track: HandTrack, motion: ObjectMotion) -> dict | None:
+    """How far the derived object trajectory lies from a measured pose track."""
+    if obj is None or obj.track_t is None:
+        return None
+    tt = track.t[motion.frames]
+    ok = (tt >= obj.track_t[0]) & (tt <= obj.track_t[-1])
+    if not ok.any():
+        return None
+    T_ref = np.array([_track_pose(obj, x) for x in tt[ok]])
+    err = np.linalg.norm(motion.T_W_Os[ok, :3, 3] - T_ref[:, :3, 3], axis=1)
+    return {
+        "median_position_error_m": float(np.median(err)),
+        "max_position_error_m": float(np.max(err)),
+        "frames": int(ok.sum()),
+    }
+
+
+def _refine_after(index: int, model: OrientedPoints, T_pred: np.ndarray, after, config: Config,
+                  sw: list):  # fmt: skip
+    """3DTM on the 'after' image from the predicted pose alone [paper]: (T or None, report)."""
+    r = float(np.linalg.norm(model.points, axis=1).max())
+    scene = _crop(after.points_W, T_pred[:3, 3], r + 0.05)
+    cam = after.camera_center_W
+    if cam is None:
+        cam = T_pred[:3, 3] + np.array([0.0, 0.0, 1.0])
+    if len(scene) < 20:
+        sw.append(
+            f"subtask {index}: the 'after' range image has no points near the predicted pose"
+            " (object outside the image?); pose not refined"
+        )
+        return None, None
+    res = register(model, scene, T_pred, cam, config.registration)
+    if not res.converged:
+        sw.append(
+            f"subtask {index}: 3DTM refinement after the task did not converge; the predicted"
+            " pose is kept"
+        )
+        return None, _region_report(res)
+    return res.T_W_O, _region_report(res)
 
 
 def analyze(recording: Recording, config: Config | None = None, progress=None) -> Analysis:
@@ -160,193 +352,38 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
     warnings += seg.warnings
     lap("segmentation")
     say(f"pass 1: {seg.n} subtask(s) found")
-
-    # ---- Pass 1: object localization before the task
-    models = {o.name: oriented_points_from_mesh(o.mesh) for o in recording.objects}
-    before = recording.range_image("before")
-    after = recording.range_image("after")
-    plane = regions = None
-    loc = config.localization
-    if before is not None and seg.n and models:
-        try:
-            plane = fit_table_plane(before.points_W, rng=0, inlier_band=loc.table_inlier_band)
-        except GrasptraceError as exc:
-            warnings.append(f"{before.file}: no table plane found ({exc}); objects not localized")
-        if plane is not None and after is not None:
-            try:
-                m_before = elevation_map(before.points_W, plane, loc.cell)
-                m_after = elevation_map(after.points_W, plane, loc.cell)
-                regions = difference_regions(
-                    m_before, m_after, loc.difference_threshold, loc.min_region_cells
-                )
-            except GrasptraceError as exc:
-                warnings.append(f"elevation maps could not be compared: {exc}")
-            if regions is not None and not any(r.kind == "taken" for r in regions):
-                warnings.append(
-                    "the before/after elevation maps show no place an object was taken from;"
-                    " objects are searched for near the hand at each grasp"
-                )
+    scene = _scene(recording, seg, config, warnings)
     lap("localization")
 
-    results: list[SubtaskResult] = []
-    used_regions: set[int] = set()
-    last_pose: dict[str, np.ndarray] = {}
+    results: list[dict] = []
     for st in seg.subtasks:
         sw: list[str] = []
         k = st.grasp_frame_index
-        hand_at_grasp = _hand_point(track, k)
-        name = T_before = loc_report = None
-        # Object with a measured pose track: its pose before the task from the track.
-        tracked = [o for o in recording.objects if o.track_t is not None]
-        if tracked:
-            d = [np.linalg.norm(_track_pose(o, st.grasp_time)[:3, 3] - hand_at_grasp)
-                 for o in tracked]  # fmt: skip
-            obj = tracked[int(np.argmin(d))]
-            name = obj.name
-            T_before = _track_pose(obj, st.pregrasp[0])
-            loc_report = {"method": "track", "converged": True, "rms": None}
-        elif models:
-            # An object moved earlier and grasped again: start from its pose after that move.
-            prev = [(np.linalg.norm(T[:3, 3] - hand_at_grasp), n) for n, T in last_pose.items()]
-            prev = [p for p in prev if p[0] < loc.hand_search_radius]
-            if prev:
-                _, name = min(prev)
-                T_before = last_pose[name]
-                loc_report = {"method": "previous subtask", "converged": True, "rms": None}
-            elif plane is not None and before is not None:
-                gross = None
-                if regions:
-                    cands = [
-                        (np.linalg.norm((r.centroid_W - hand_at_grasp)[:2]), i)
-                        for i, r in enumerate(regions)
-                        if r.kind == "taken" and i not in used_regions
-                    ]
-                    if cands:
-                        dist, i = min(cands)
-                        used_regions.add(i)
-                        gross = regions[i].centroid_W
-                if gross is None:
-                    # [ours] no difference region: the object is where the hand grasped it
-                    gross = hand_at_grasp - plane.normal * float(
-                        plane.heights(hand_at_grasp[None])[0]
-                    )
-                    sw.append(
-                        f"subtask {st.index}: no taken region for this grasp; the object was"
-                        " searched for below the hand"
-                    )
-                cam = before.camera_center_W
-                if cam is None:
-                    cam = gross + np.array([0.0, 0.0, 1.0])
-                    sw.append(f"{before.file}: no camera pose; visibility assumed from above")
-                choice = localize_best(
-                    models, before.points_W, gross, cam, plane, config.registration
-                )
-                name = choice.name
-                T_before = choice.result.T_W_O
-                loc_report = {"method": "3DTM", **_region_report(choice.result)}
-                if not choice.result.converged:
-                    sw.append(
-                        f"subtask {st.index}: 3DTM did not converge for {name!r}; its pose"
-                        " before the task is uncertain"
-                    )
-            else:
-                sw.append(f"subtask {st.index}: no 'before' range image: object not localized")
+        name, T_before, loc_report = _object_before(st, track, recording, scene, config, sw)
         lap("localization")
-
         # ---- Pass 2: the grasp
-        grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
-        T_corr = np.eye(4)
-        web = None
+        grasp, T_corr, web = {"id": "none", "class": None, "name": "no grasp"}, np.eye(4), None
         if T_before is not None:
-            model = models[name]
-            obj_W = _world_points(model, T_before)
-            seg_k = track.segments.frame(k)
-            d = segment_surface_distances(seg_k, obj_W.points)[0]
-            nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
-            if nearest > config.grasp.near_object_distance:
-                sw.append(
-                    f"subtask {st.index}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
-                    f" {nearest * 100:.1f} cm from {name!r}: grasp 'none'"
-                )
-            else:
-                reo = None
-                if config.grasp.reorient:
-                    reo = reorient(seg_k, track.pivot_W[k], obj_W.points, config.search)
-                    T_corr = reo.T_W_correction
-                    sw += list(reo.warnings)
-                seg_c = seg_k.transformed(T_corr)
-                web = contact_web(seg_c, obj_W, config.grasp.contact_tolerance)
-                vf = virtual_fingers(web, config.fingers)
-                label = classify_grasp(web, vf, seg_c, config.taxonomy)
-                grasp = grasp_block(web, vf, label)
-                if reo is not None:
-                    grasp["reorientation"] = {
-                        "axis": [float(x) for x in reo.axis],
-                        "angle_deg": float(reo.angle_deg),
-                        "cost_before": float(reo.cost_before),
-                        "cost_after": float(reo.cost_after),
-                        "penetration_before": float(reo.penetration_before),
-                        "penetration_after": float(reo.penetration_after),
-                        "feasible": bool(reo.feasible),
-                        "n_feasible": int(reo.n_feasible),
-                        "pivot_W": [float(x) for x in track.pivot_W[k]],
-                        "T_world_correction": [[float(v) for v in row] for row in T_corr],
-                    }
+            grasp, T_corr, web = _grasp(st, track, scene.models[name], name, T_before, config, sw)
         lap("grasp")
-
-        # ---- Pass 3: object motion and the pose after the task
-        motion = T_pred = T_after = after_report = track_error = None
-        end = st.release_index if st.release_index is not None else track.n - 1
-        if T_before is not None and web is not None:
+        # ---- Pass 3: propagate the correction, move the object with the hand
+        motion = T_pred = None
+        if web is not None:
             T_W_Hs_c = propagate_correction(track.T_W_Hs, k, T_corr)
-            C_t = T_W_Hs_c @ invert_transform(track.T_W_Hs)
-            seg_all = track.segments.transformed(C_t)
+            seg_all = track.segments.transformed(T_W_Hs_c @ invert_transform(track.T_W_Hs))
             ids = np.array([SEGMENT_INDEX[c.segment] for c in web.contacts], dtype=int)
             pts = np.array([c.hand_point for c in web.contacts]).reshape(-1, 3)
+            end = st.release_index if st.release_index is not None else track.n - 1
             motion = object_motion(seg_all, T_W_Hs_c, k, end, T_before, ids, pts)
             sw += list(motion.warnings)
             T_pred = motion.T_W_Os[-1]
+            scene.last_pose[name] = T_pred
             if st.release_index is None:
                 sw.append(f"subtask {st.index}: the object is still held at the end")
-            elif after is not None:
-                model = models[name]
-                r = float(np.linalg.norm(model.points, axis=1).max())
-                scene = _crop(after.points_W, T_pred[:3, 3], r + 0.05)
-                cam = after.camera_center_W
-                if cam is None:
-                    cam = T_pred[:3, 3] + np.array([0.0, 0.0, 1.0])
-                if len(scene) < 20:
-                    sw.append(
-                        f"subtask {st.index}: the 'after' range image has no points near the"
-                        " predicted pose (object outside the image?); pose not refined"
-                    )
-                else:
-                    res = register(model, scene, T_pred, cam, config.registration)
-                    after_report = _region_report(res)
-                    if res.converged:
-                        T_after = res.T_W_O
-                    else:
-                        sw.append(
-                            f"subtask {st.index}: 3DTM refinement after the task did not"
-                            " converge; the predicted pose is kept"
-                        )
-            obj = next((o for o in recording.objects if o.name == name), None)
-            if obj is not None and obj.track_t is not None:
-                tt = track.t[motion.frames]
-                ok = (tt >= obj.track_t[0]) & (tt <= obj.track_t[-1])
-                if ok.any():
-                    T_ref = np.array([_track_pose(obj, x) for x in tt[ok]])
-                    err = np.linalg.norm(motion.T_W_Os[ok, :3, 3] - T_ref[:, :3, 3], axis=1)
-                    track_error = {
-                        "median_position_error_m": float(np.median(err)),
-                        "max_position_error_m": float(np.max(err)),
-                        "frames": int(ok.sum()),
-                    }
-            last_pose[name] = T_after if T_after is not None else T_pred
         lap("motion")
-
+        obj = next((o for o in recording.objects if o.name == name), None)
         results.append(
-            SubtaskResult(
+            dict(
                 index=st.index,
                 grasp_time=st.grasp_time,
                 release_time=st.release_time,
@@ -362,14 +399,31 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 grasp=grasp,
                 motion=motion,
                 T_after_predicted=T_pred,
-                T_after=T_after,
-                after_localization=after_report,
+                T_after=None,
+                after_localization=None,
                 repetitive=(),
-                track_error=track_error,
+                track_error=None if motion is None else _track_error(obj, track, motion),
             )
         )
         warnings += sw
         say(f"subtask {st.index}: {name or 'no object'}, grasp {grasp['id']}")
+
+    # ---- Pass 3: the 'after' image refines each object's pose after its last move
+    if scene.after is not None:
+        last_move = {
+            r["object_name"]: i
+            for i, r in enumerate(results)
+            if r["T_after_predicted"] is not None and r["release_time"] is not None
+        }
+        for name, i in last_move.items():  # fmt: skip
+            sw = []
+            r = results[i]
+            T, report = _refine_after(
+                r["index"], scene.models[name], r["T_after_predicted"], scene.after, config, sw
+            )
+            r.update(T_after=T, after_localization=report)
+            warnings += sw
+        lap("motion")
 
     # ---- repetitive motion
     rep = None
@@ -386,14 +440,11 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         intervals = [st.manipulation for st in seg.subtasks]
         rep = detect_repetition(track.t, profiles.area, intervals, config.repetition)
         warnings += list(rep.warnings)
-        by_subtask = _repetition_by_subtask(rep, intervals)
-        results = [
-            SubtaskResult(**{**r.__dict__, "repetitive": by_subtask[i]})
-            for i, r in enumerate(results)
-        ]
+        for r, reps in zip(results, _repetition_by_subtask(rep, intervals), strict=True):
+            r["repetitive"] = reps
     lap("repetition")
-    return Analysis(recording, track, profiles, seg, tuple(results), rep, config, timings,
-                    tuple(dict.fromkeys(warnings)))  # fmt: skip
+    return Analysis(recording, track, profiles, seg, tuple(SubtaskResult(**r) for r in results),
+                    rep, config, timings, tuple(dict.fromkeys(warnings)))  # fmt: skip
 
 
 def _repetition_by_subtask(rep, intervals) -> list[tuple[dict, ...]]:
