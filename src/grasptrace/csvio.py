@@ -17,8 +17,9 @@ from grasptrace.errors import RecordingError
 
 __all__ = ["read_numeric_csv", "MAX_CSV_BYTES"]
 
-MAX_CSV_BYTES = 8 * 1024**3  # larger files are refused before being read
-_EMPTY_FIELD = re.compile(rb"(?m)(?:(?<=,)|^)(?=,|\r?$)")
+MAX_CSV_BYTES = 2 * 1024**3  # larger files are refused before being read (~11 h of glove)
+_EMPTY_FIELD = re.compile(rb"(?m)(?:(?<=,)|^)[ \t]*(?=,|\r?$)")
+_NUMBER = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NONFINITE = re.compile(rb"(?i)(?:^|,)\s*[+-]?(?:nan|inf|infinity)\s*(?=,|\r?$)", re.M)
 
 
@@ -36,12 +37,71 @@ def _locate_bad_line(body_lines: list[bytes], n_columns: int) -> tuple[int, str]
             f = f.strip()
             if not f:
                 continue
-            try:
-                float(f)
-            except ValueError:
+            if _NUMBER.fullmatch(f) is None:  # float() is laxer than numpy ("1_000")
                 shown = f[:40].decode("utf-8", "replace")
                 return i, f"field {j + 1} is not a number: {shown!r}"
     return len(body_lines) - 1, "the table could not be parsed"
+
+
+_PLAIN = b"0123456789.,+-eE \t\r\n"  # a file of only these bytes needs no closer look
+
+
+def _fill_empty(body: bytes) -> bytes:
+    """Write ``nan`` into every empty field (bytes.replace: fast on large files)."""
+    b = body.replace(b",,", b",nan,").replace(b",,", b",nan,")  # twice: ",,," overlaps
+    b = b.replace(b"\n,", b"\nnan,").replace(b",\n", b",nan\n").replace(b",\r", b",nan\r")
+    if b.startswith(b","):
+        b = b"nan" + b
+    if b.endswith(b","):
+        b += b"nan"
+    return b
+
+
+def _loadtxt(body: bytes) -> np.ndarray:
+    return np.loadtxt(io.BytesIO(body), delimiter=",", dtype=float, ndmin=2, encoding="latin-1",
+                      comments=None)  # fmt: skip
+
+
+def _parse_body(body: bytes, n_columns: int, label: str) -> np.ndarray:
+    """Parse the data lines with numpy's C reader; on failure, find the bad line and say why.
+
+    A file of plain numeric text (the common case) is handed to the reader directly, then
+    retried with its empty fields filled; only a file holding other bytes (letters, NUL,
+    non-ASCII) is searched for non-finite literals and binary content first.
+    """
+    if body.translate(None, _PLAIN):
+        if b"\x00" in body:
+            raise RecordingError(
+                f"file is binary (NUL byte at line {_line_of_offset(body, body.index(0)) + 1}),"
+                " expected comma-separated text",
+                file=label,
+            )
+        m = _NONFINITE.search(body)
+        if m:
+            row = _line_of_offset(body, m.start()) + 1
+            raise RecordingError(
+                f"non-finite value {m.group(0).strip(b', ').decode()!r}: write a missing value"
+                " as an empty field",
+                file=label,
+                row=row,
+            )
+        try:
+            body.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            row = _line_of_offset(body, exc.start) + 1
+            raise RecordingError("not UTF-8 text", file=label, row=row) from None
+    try:
+        return _loadtxt(body)
+    except ValueError:
+        pass
+    for fill in (_fill_empty, lambda b: _EMPTY_FIELD.sub(b"nan", b)):  # fast, then thorough
+        try:
+            return _loadtxt(fill(body))
+        except ValueError:
+            pass
+    else:
+        i, why = _locate_bad_line(body.rstrip(b"\r\n \t").split(b"\n"), n_columns)
+        raise RecordingError(why, file=label, row=i + 2) from None
 
 
 def read_numeric_csv(
@@ -91,19 +151,16 @@ def read_numeric_csv(
         data = path.read_bytes()
     except OSError as exc:
         raise RecordingError(f"cannot read the file: {exc.strerror}", file=label) from None
-    if not data.strip():
+    if not data[:4096].strip() and not data.strip():  # (strip copies: look at the head first)
         raise RecordingError("file is empty: expected a header row and samples", file=label)
-    if b"\x00" in data:
-        raise RecordingError(
-            f"file is binary (NUL byte at line {_line_of_offset(data, data.index(0))}),"
-            " expected comma-separated text",
-            file=label,
-        )
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
-    data = data.rstrip(b"\r\n \t")
     header_end = data.find(b"\n")
     header_raw = data if header_end < 0 else data[:header_end]
+    if b"\x00" in header_raw:
+        raise RecordingError(
+            "file is binary (NUL byte at line 1), expected comma-separated text", file=label
+        )
     try:
         header = [h.strip() for h in header_raw.decode("utf-8").strip().split(",")]
     except UnicodeDecodeError:
@@ -123,25 +180,11 @@ def read_numeric_csv(
             file=label,
             row=1,
         )
-    if header_end < 0:
+    body = b"" if header_end < 0 else data[header_end + 1 :]
+    del data
+    if not body[:4096].strip() and not body.strip():
         raise RecordingError("file has a header row but no samples", file=label)
-    body = data[header_end + 1 :]
-    m = _NONFINITE.search(body)
-    if m:
-        row = _line_of_offset(body, m.start()) + 1
-        raise RecordingError(
-            f"non-finite value {m.group(0).strip(b', ').decode()!r}: write a missing value as"
-            " an empty field",
-            file=label,
-            row=row,
-        )
-    filled = _EMPTY_FIELD.sub(b"nan", body)
-    try:
-        table = np.loadtxt(io.StringIO(filled.decode("utf-8")), delimiter=",", dtype=float, ndmin=2)
-    except (ValueError, UnicodeDecodeError):
-        lines = body.split(b"\n")
-        i, why = _locate_bad_line(lines, len(expected))
-        raise RecordingError(why, file=label, row=i + 2) from None
+    table = _parse_body(body, len(expected), label)
     if table.shape[1] != len(expected):
         raise RecordingError(
             f"expected {len(expected)} columns, found {table.shape[1]}", file=label, row=2

@@ -44,6 +44,13 @@ _MESH_SUFFIXES = {".ply", ".stl", ".obj"}
 MAX_IMAGE_PIXELS = 4096 * 4096
 MAX_MESH_BYTES = 512 * 1024**2
 MAX_PLY_VERTICES = 50_000_000
+# [ours] plausibility bounds that catch wrong units and clocks at the boundary:
+MAX_RATE_HZ = 10_000.0  # a hand stream sampled faster than this has time stamps not in seconds
+MIN_RATE_HZ = 5.0  # slower than this: a warning (too slow to follow a hand)
+MAX_POSITION_M = 100.0  # tracker / keypoint positions farther from the origin: wrong units
+MIN_OBJECT_SIZE_M = 0.002  # object meshes: bounding-box diagonal, metres
+MAX_OBJECT_SIZE_M = 3.0
+SPARSE_DEPTH_FRACTION = 0.1  # fewer valid depth pixels than this fraction: a warning
 
 
 @dataclass(frozen=True)
@@ -252,6 +259,17 @@ def _bundle_file(root: pathlib.Path, rel: Any, meta: _Meta, key: str) -> tuple[p
     """Resolve a path named in recording.toml, refusing anything outside the bundle."""
     if not isinstance(rel, str) or not rel.strip():
         raise meta.err(key, f"expected a relative file path, found {rel!r}")
+    if "\x00" in rel or any(ord(c) < 32 for c in rel):
+        raise meta.err(key, f"path {rel!r} holds a control character")
+    if len(rel) > 1024 or any(len(part) > 255 for part in rel.replace("\\", "/").split("/")):
+        raise meta.err(key, f"path of {len(rel)} characters is too long ({rel[:40]!r}...)")
+    try:
+        return _resolve_bundle_file(root, rel, meta, key)
+    except (OSError, ValueError) as exc:
+        raise meta.err(key, f"path {rel!r} cannot be opened: {exc}") from None
+
+
+def _resolve_bundle_file(root: pathlib.Path, rel: str, meta: _Meta, key: str):
     p = pathlib.PurePosixPath(rel.replace("\\", "/"))
     if p.is_absolute() or pathlib.PureWindowsPath(rel).drive:
         raise meta.err(key, f"path {rel!r} is absolute: paths must be relative to the bundle")
@@ -290,6 +308,8 @@ def read_metadata(path: pathlib.Path | str) -> dict:
         raise RecordingError(f"cannot read: {exc.strerror}", file="recording.toml") from None
     if len(text) > 1024**2:
         raise RecordingError("recording.toml is larger than 1 MiB", file="recording.toml")
+    if text.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark (some editors write one)
+        text = text[3:]
     try:
         meta = tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError:
@@ -372,6 +392,7 @@ def _read_tracker(root, meta, m: _Meta):
         cols = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
     table = read_numeric_csv(path, cols, label=rel)
     pos = table[:, 1:4] * _LENGTH_UNITS[units]
+    _check_positions(pos, rel, ("x", "y", "z"), units)
     ok = np.all(np.isfinite(table[:, 1:]), axis=1)
     if orient == "azimuth-elevation-roll":
         ang = table[:, 4:7]
@@ -412,9 +433,24 @@ def _read_keypoints(root, meta, m: _Meta):
     cols = ("t",) + tuple(f"{k}_{a}" for k in KEYPOINT_NAMES for a in "xyz")
     table = read_numeric_csv(path, cols, label=rel)
     kp = table[:, 1:].reshape(-1, 21, 3) * _LENGTH_UNITS[units]
+    _check_positions(kp.reshape(len(kp), -1), rel, cols[1:], units)
     # A keypoint is missing where any of its coordinates is.
     kp[~np.all(np.isfinite(kp), axis=2)] = np.nan
     return rel, table[:, 0], kp
+
+
+def _check_positions(pos: np.ndarray, rel: str, cols, units: str) -> None:
+    """Refuse positions (k, c) farther than MAX_POSITION_M from the origin (wrong units)."""
+    bad = np.abs(np.nan_to_num(pos)) > MAX_POSITION_M
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise RecordingError(
+            f"position {float(pos[r, c]):.4g} m is beyond ±{MAX_POSITION_M:g} m: wrong units"
+            f" (declared {units!r})?",
+            file=rel,
+            row=int(r) + 2,
+            key=cols[c],
+        )
 
 
 def _interp_columns(t_new: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -469,7 +505,7 @@ def _read_depth_png(path: pathlib.Path, rel: str, spec: dict, m: _Meta, key: str
     except RecordingError:
         raise
     except Exception as exc:  # Pillow raises many kinds for corrupt files
-        raise RecordingError(f"cannot read the PNG image: {exc}", file=rel) from None
+        raise RecordingError(f"cannot read the PNG image: {_one_line(exc)}", file=rel) from None
     if depth.shape != (height, width):
         raise RecordingError(f"expected a single channel, found shape {depth.shape}", file=rel)
     if depth.max(initial=0) > 65535 or depth.min(initial=0) < 0:
@@ -484,8 +520,14 @@ def _read_depth_png(path: pathlib.Path, rel: str, spec: dict, m: _Meta, key: str
     return pts_W, T_W_C, (height, width), flat
 
 
-def _check_ply_header(path: pathlib.Path, rel: str) -> None:
-    """Refuse PLY files whose header claims more data than the file can hold."""
+def _check_ply_header(path: pathlib.Path, rel: str) -> dict[str, int]:
+    """Refuse PLY files whose header claims more data than the file can hold.
+
+    Returns
+    -------
+    dict
+        The element counts the header declares (``{"vertex": n, "face": m, ...}``).
+    """
     with open(path, "rb") as f:
         head = f.read(4096)
     if not head.startswith(b"ply"):
@@ -494,6 +536,7 @@ def _check_ply_header(path: pathlib.Path, rel: str) -> None:
     if end < 0:
         raise RecordingError("PLY header has no end_header within 4 KiB", file=rel)
     size = path.stat().st_size
+    counts: dict[str, int] = {}
     for line in head[:end].split(b"\n"):
         parts = line.split()
         if len(parts) == 3 and parts[0] == b"element":
@@ -508,19 +551,28 @@ def _check_ply_header(path: pathlib.Path, rel: str) -> None:
                     f" which a {size}-byte file cannot hold",
                     file=rel,
                 )
+            counts[parts[1].decode(errors="replace")] = count
+    return counts
 
 
 def _read_points_ply(path: pathlib.Path, rel: str) -> np.ndarray:
     import trimesh
 
-    _check_ply_header(path, rel)
+    counts = _check_ply_header(path, rel)
     try:
         cloud = trimesh.load(path, file_type="ply", process=False)
     except Exception as exc:
-        raise RecordingError(f"cannot read the PLY point cloud: {exc}", file=rel) from None
+        raise RecordingError(f"cannot read the PLY point cloud: {_one_line(exc)}",
+                             file=rel) from None  # fmt: skip
     pts = np.asarray(getattr(cloud, "vertices", np.zeros((0, 3))), dtype=float)
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise RecordingError("PLY point cloud has no vertices", file=rel)
+    if pts.shape[0] != counts.get("vertex", pts.shape[0]):
+        raise RecordingError(
+            f"PLY header declares {counts['vertex']} vertices, the file holds {pts.shape[0]}"
+            " (truncated?)",
+            file=rel,
+        )
     if not np.isfinite(pts).all():
         raise RecordingError("PLY point cloud has non-finite coordinates", file=rel)
     return pts
@@ -536,22 +588,48 @@ def _read_mesh(path: pathlib.Path, rel: str, units: float):
         raise RecordingError(f"mesh file is larger than {MAX_MESH_BYTES} bytes", file=rel)
     if path.stat().st_size == 0:
         raise RecordingError("mesh file is empty", file=rel)
-    if suffix == ".ply":
-        _check_ply_header(path, rel)
+    counts = _check_ply_header(path, rel) if suffix == ".ply" else {}
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        raw = trimesh.load(path, force="mesh", process=False)
+        faces = np.asarray(getattr(raw, "faces", np.zeros((0, 3))))
+        vertices = np.asarray(getattr(raw, "vertices", np.zeros((0, 3))), dtype=float)
     except Exception as exc:
-        raise RecordingError(f"cannot read the mesh: {exc}", file=rel) from None
-    faces = getattr(mesh, "faces", None)
-    if faces is None or len(faces) == 0:
+        raise RecordingError(f"cannot read the mesh: {_one_line(exc)}", file=rel) from None
+    if faces.ndim != 2 or len(faces) == 0:
         raise RecordingError("mesh has no faces", file=rel)
-    if not np.isfinite(mesh.vertices).all():
+    if "vertex" in counts and counts["vertex"] != len(vertices):
+        raise RecordingError(
+            f"PLY header declares {counts['vertex']} vertices, the file holds {len(vertices)}"
+            " (truncated?)",
+            file=rel,
+        )
+    if not np.isfinite(vertices).all():
         raise RecordingError("mesh has non-finite vertex coordinates", file=rel)
-    if units != 1.0:
-        mesh.apply_scale(units)
-    if float(mesh.area) <= 1e-10:
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise RecordingError(
+            f"mesh faces refer to vertex {int(faces.max())}, but there are {len(vertices)}",
+            file=rel,
+        )
+    try:
+        mesh = trimesh.Trimesh(vertices * units, faces, process=True)
+    except Exception as exc:
+        raise RecordingError(f"cannot build the mesh: {_one_line(exc)}", file=rel) from None
+    if len(mesh.faces) == 0 or float(mesh.area) <= 1e-10:
         raise RecordingError("mesh is degenerate (zero surface area)", file=rel)
+    diag = float(np.linalg.norm(mesh.extents))
+    if not MIN_OBJECT_SIZE_M <= diag <= MAX_OBJECT_SIZE_M:
+        raise RecordingError(
+            f"mesh is {diag:.4g} m across (bounding-box diagonal), expected a hand-held object"
+            f" of {MIN_OBJECT_SIZE_M:g} to {MAX_OBJECT_SIZE_M:g} m: wrong units?",
+            file=rel,
+        )
     return mesh
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line, at most 200 characters."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def _read_track(path: pathlib.Path, rel: str):
@@ -571,6 +649,10 @@ def _read_track(path: pathlib.Path, rel: str):
 
 
 # --------------------------------------------------------------------------- the bundle
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number (strict JSON)")
 
 
 def load_recording(
@@ -673,13 +755,25 @@ def load_recording(
             )  # fmt: skip
         )
 
+    for s in streams:
+        if s.rate_hz > MAX_RATE_HZ:
+            raise RecordingError(
+                f"median sample rate {s.rate_hz:.4g} Hz is beyond {MAX_RATE_HZ:g} Hz: are the"
+                " time stamps in seconds?",
+                file=s.file,
+                key="t",
+            )
+        if s.rate_hz < MIN_RATE_HZ:
+            warnings.append(
+                f"{s.file}: median sample rate {s.rate_hz:.3g} Hz is below {MIN_RATE_HZ:g} Hz;"
+                " are the time stamps in seconds?"
+            )
+    spans = ", ".join(f"{s.file} {s.start:.3f}–{s.end:.3f} s" for s in streams)
     start = max(s.start for s in streams)
     end = min(s.end for s in streams)
     if end <= start:
         raise RecordingError(
-            "the hand streams do not overlap in time: "
-            + ", ".join(f"{s.file} {s.start:.3f}–{s.end:.3f} s" for s in streams),
-            file=streams[0].file,
+            f"the hand streams do not overlap in time: {spans}", file=streams[0].file
         )
     slowest = min(s.rate_hz for s in streams)
     if rate_hz is None:
@@ -689,7 +783,8 @@ def load_recording(
     n = int(math.floor((end - start) * rate_hz + 1e-9)) + 1
     if n < 2:
         raise RecordingError(
-            f"the hand streams overlap for {end - start:.3f} s only: too short for a timeline",
+            f"the hand streams overlap for {end - start:.3g} s only, too short for a timeline:"
+            f" {spans}",
             file=streams[0].file,
         )
     if n > 50_000_000:
@@ -766,6 +861,11 @@ def load_recording(
                 continue
             if kind == "depth-png":
                 pts, T_W_C, shape, pix = _read_depth_png(rpath, rrel, spec, m, key)
+                if pix.size < SPARSE_DEPTH_FRACTION * shape[0] * shape[1]:
+                    warnings.append(
+                        f"{rrel}: only {pix.size} of {shape[0] * shape[1]} pixels have a depth"
+                        " reading"
+                    )
                 range_images.append(
                     RangeImage(role, rrel, kind, pts, T_W_C[:3, 3].copy(), T_W_C, shape, pix)
                 )
@@ -811,9 +911,9 @@ def load_recording(
     truth_path = root / "truth.json"
     if truth_path.is_file():
         try:
-            truth = json.loads(truth_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            warnings.append(f"truth.json could not be read and is ignored: {exc}")
+            truth = json.loads(truth_path.read_text(), parse_constant=_refuse_constant)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            warnings.append(f"truth.json could not be read and is ignored: {_one_line(exc)}")
 
     return Recording(
         path=root,
