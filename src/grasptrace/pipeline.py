@@ -9,6 +9,7 @@ move the object with the hand (proximal and distal motion), refine its pose afte
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import sys
 import time
@@ -101,7 +102,7 @@ def _region_report(result) -> dict:
 
 def _hand_point(track: HandTrack, k: int) -> np.ndarray:
     """A point standing for the hand at frame k: mean of the palm corners and fingertips."""
-    pts = np.concatenate([track.segments.palm[k], track.keypoints_W[k, list(TIP_INDICES)]])
+    pts = np.concatenate([track.segments_at(k).palm[0], track.keypoints_W[k, list(TIP_INDICES)]])
     return np.nanmean(pts, axis=0)
 
 
@@ -238,7 +239,7 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
     k = st.grasp_frame_index
     grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
     obj_W = _world_points(model, T_before)
-    seg_k = track.segments.frame(k)
+    seg_k = track.segments_at(k)
     d = segment_surface_distances(seg_k, obj_W.points)[0]
     nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
     if nearest > config.grasp.near_object_distance:
@@ -369,12 +370,17 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         # ---- Pass 3: propagate the correction, move the object with the hand
         motion = T_pred = None
         if web is not None:
-            T_W_Hs_c = propagate_correction(track.T_W_Hs, k, T_corr)
-            seg_all = track.segments.transformed(T_W_Hs_c @ invert_transform(track.T_W_Hs))
+            # Only the manipulation frames k..end are needed: segments there, corrected.
+            end = st.release_index if st.release_index is not None else track.n - 1
+            frames = np.arange(k, end + 1)
+            T_W_Hs_c = propagate_correction(track.T_W_Hs[frames], 0, T_corr)
+            seg_m = track.segments_at(frames).transformed(
+                T_W_Hs_c @ invert_transform(track.T_W_Hs[frames])
+            )
             ids = np.array([SEGMENT_INDEX[c.segment] for c in web.contacts], dtype=int)
             pts = np.array([c.hand_point for c in web.contacts]).reshape(-1, 3)
-            end = st.release_index if st.release_index is not None else track.n - 1
-            motion = object_motion(seg_all, T_W_Hs_c, k, end, T_before, ids, pts)
+            motion = object_motion(seg_m, T_W_Hs_c, 0, end - k, T_before, ids, pts)
+            motion = dataclasses.replace(motion, frames=motion.frames + k)
             sw += list(motion.warnings)
             T_pred = motion.T_W_Os[-1]
             scene.last_pose[name] = T_pred

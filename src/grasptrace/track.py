@@ -6,6 +6,7 @@ the tracker) or the keypoint path (hand frames from the keypoints themselves).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,11 +15,13 @@ from grasptrace.hand import (
     TIP_INDICES,
     HandModel,
     HandSegments,
+    glove_to_keypoints_H,
     hand_frames_from_keypoints,
     segments_from_glove,
     segments_from_keypoints,
 )
 from grasptrace.io import Recording
+from grasptrace.transforms import apply_transform
 
 __all__ = ["HandTrack", "hand_track"]
 
@@ -26,6 +29,9 @@ __all__ = ["HandTrack", "hand_track"]
 @dataclass(frozen=True)
 class HandTrack:
     """The hand in the world over the uniform timeline.
+
+    Segments are computed on demand (:meth:`segments_at`), for the frames a pass needs: the
+    16 segments of every frame of a two-hour recording would take gigabytes.
 
     Attributes
     ----------
@@ -37,14 +43,14 @@ class HandTrack:
     keypoints_W : (n, 21, 3) float
         NaN where missing.
     keypoint_valid : (n, 21) bool
-    segments : HandSegments
-        In the world frame.
     pivot_W : (n, 3) float
         The point the Pass-2 search rotates about: the tracker sensor (glove path) or the wrist.
     frame_valid : (n,) bool
         False in gaps or where the hand frame cannot be formed.
     global_motion : bool
         False for wrist-local keypoints (no motion of the hand in the world is known).
+    glove_rad : (n, 18|22) float or None
+        Glove angles (glove path), for exact segment frames.
     warnings : tuple of str
     """
 
@@ -54,10 +60,10 @@ class HandTrack:
     T_W_Hs: np.ndarray
     keypoints_W: np.ndarray
     keypoint_valid: np.ndarray
-    segments: HandSegments
     pivot_W: np.ndarray
     frame_valid: np.ndarray
     global_motion: bool
+    glove_rad: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
 
     @property
@@ -76,9 +82,37 @@ class HandTrack:
         o[~self.frame_valid] = np.nan
         return o
 
+    def segments_at(self, frames: np.ndarray | slice | int) -> HandSegments:
+        """The 16 hand segments in the world at some frames (invalid frames marked invalid).
+
+        Parameters
+        ----------
+        frames : int, slice or (m,) int
+            Frame indices.
+
+        Returns
+        -------
+        HandSegments
+            With m frames, in the order given.
+        """
+        idx = np.arange(self.n)[frames]
+        idx = np.atleast_1d(idx)
+        valid = self.frame_valid[idx]
+        if self.glove_rad is not None:
+            glove = np.nan_to_num(self.glove_rad[idx])  # gap frames are masked by frame_valid
+            _, seg = segments_from_glove(glove, self.T_W_Hs[idx], self.model)
+        else:
+            seg = segments_from_keypoints(self.keypoints_W[idx], self.T_W_Hs[idx], self.model)
+        return _mask_segments(seg, valid)
+
+    @functools.cached_property
+    def segments(self) -> HandSegments:
+        """All frames' segments (convenient for short recordings; see :meth:`segments_at`)."""
+        return self.segments_at(slice(None))
+
 
 def hand_track(recording: Recording, *, prefer: str = "glove") -> HandTrack:
-    """Hand keypoints, frames and segments in the world for every frame of a recording.
+    """Hand keypoints and frames in the world for every frame of a recording.
 
     Parameters
     ----------
@@ -96,22 +130,19 @@ def hand_track(recording: Recording, *, prefer: str = "glove") -> HandTrack:
         prefer == "glove" or recording.keypoints_W is None
     )
     if use_glove:
-        glove = np.nan_to_num(recording.glove_rad)  # gap frames are masked by frame_valid
-        T_W_Hs = recording.T_W_Hs
-        kp, seg = segments_from_glove(glove, T_W_Hs, model)
         valid = recording.frame_valid.copy()
+        kp = apply_transform(
+            recording.T_W_Hs, glove_to_keypoints_H(np.nan_to_num(recording.glove_rad), model)
+        )
         kp[~valid] = np.nan
         kv = np.repeat(valid[:, None], 21, axis=1)
-        seg = _mask_segments(seg, valid)
         pivot = recording.T_W_Rs[:, :3, 3].copy()
-        return HandTrack(recording.t, "glove", model, T_W_Hs, kp, kv, seg, pivot, valid, True,
-                         tuple(warnings))  # fmt: skip
+        return HandTrack(recording.t, "glove", model, recording.T_W_Hs, kp, kv, pivot, valid,
+                         True, recording.glove_rad, tuple(warnings))  # fmt: skip
     kp = recording.keypoints_W
     T_W_Hs, ok = hand_frames_from_keypoints(kp, model.side)
     valid = recording.frame_valid & ok
     kv = np.all(np.isfinite(kp), axis=2)
-    seg = segments_from_keypoints(kp, T_W_Hs, model)
-    seg = _mask_segments(seg, valid)
     global_motion = bool(recording.meta.get("keypoints", {}).get("frame", "world") != "wrist")
     if not global_motion:
         warnings.append(
@@ -119,8 +150,8 @@ def hand_track(recording: Recording, *, prefer: str = "glove") -> HandTrack:
             " no hand speed, no volume sweep rate and no breakpoints"
         )
     pivot = kp[:, 0].copy()
-    return HandTrack(recording.t, "keypoints", model, T_W_Hs, kp, kv, seg, pivot, valid,
-                     global_motion, tuple(warnings))  # fmt: skip
+    return HandTrack(recording.t, "keypoints", model, T_W_Hs, kp, kv, pivot, valid,
+                     global_motion, None, tuple(warnings))  # fmt: skip
 
 
 def _mask_segments(seg: HandSegments, frame_valid: np.ndarray) -> HandSegments:
