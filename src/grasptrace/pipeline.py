@@ -503,5 +503,9 @@ def analyze_to_folder(
         analysis = analyze(recording, config, progress)
         progress("writing outputs")
         write_outputs(analysis, tmp)
+        progress("writing the report")
+        from grasptrace.report import write_report
+
+        write_report(tmp, analysis, quiet=quiet)
     out = pathlib.Path(output)
     return AnalyzeResult(out, analysis, human_summary(analysis, out))

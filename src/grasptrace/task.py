@@ -103,7 +103,7 @@ def task_document(analysis) -> dict:
         )
     return {
         "format": TASK_FORMAT,
-        "recording": str(rec.path),
+        "recording": str(rec.path.resolve()),
         "description": rec.description,
         "hand": rec.hand,
         "timeline": {
