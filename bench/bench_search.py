@@ -3,17 +3,24 @@
 A right hand (default size) in a power grasp around a cylinder of radius 3 cm (1,000 surface
 points: 40 around x 25 along 12 cm), the hand then perturbed by 8 degrees about a fixed axis
 through the wrist (the pivot). Times the search (median of repeated runs, one core) and the
-plain-loop reference on the same input, checks they agree, and measures the search's peak
-memory with tracemalloc (numpy allocations are traced).
+plain-loop reference on the same input (same process, same run), checks they agree, and
+measures the search's peak memory with tracemalloc (numpy allocations are traced) and as the
+growth of the peak resident set over a first search in a fresh process (Linux: VmHWM after
+resetting it through /proc/self/clear_refs; includes the k-d tree and candidate caches).
+Times are wall clock (perf_counter) and CPU (process_time).
 
-Run: .venv/bin/python bench/bench_search.py
+Run: .venv/bin/python bench/bench_search.py [--repeats N]   (one core: taskset -c 0 ...)
 """
 
 import os
 
 os.environ["OMP_NUM_THREADS"] = "1"
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
+os.environ["MKL_NUM_THREADS"] = "1"
 
+import argparse  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
 
@@ -42,14 +49,55 @@ def scene():
     return segs.transformed(make_transform(R, pivot - R @ pivot)), pivot, P
 
 
+def _status_kb(key):
+    """A VmXXX field of /proc/self/status in kB (None where unavailable)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+_CHILD = """
+import os, sys
+sys.path.insert(0, {here!r})
+from bench_search import _status_kb, scene
+from grasptrace.search import reorient
+segs, pivot, P = scene()
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # resets VmHWM (peak RSS) to the current RSS
+before = _status_kb("VmRSS")
+reorient(segs, pivot, P)
+print((_status_kb("VmHWM") - before) / 1e3)
+"""
+
+
+def _rss_peak_delta_mb():
+    """Growth of the peak resident set (MB) over one first search in a fresh process."""
+    code = _CHILD.format(here=os.path.dirname(os.path.abspath(__file__)))
+    try:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True, env=os.environ)  # fmt: skip
+        return float(out.stdout.strip().splitlines()[-1])
+    except (OSError, ValueError, IndexError, subprocess.CalledProcessError):
+        return None
+
+
 def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=15)
+    args = ap.parse_args()
     segs, pivot, P = scene()
     reorient(segs, pivot, P)  # warm-up (imports, candidate cache)
-    times = []
-    for _ in range(7):
-        t = time.perf_counter()
+    times, cpu = [], []
+    for _ in range(args.repeats):
+        t, c = time.perf_counter(), time.process_time()
         fast = reorient(segs, pivot, P)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
     t = time.perf_counter()
     ref = reorient_brute_force(segs, pivot, P)
     t_ref = time.perf_counter() - t
@@ -59,6 +107,7 @@ def main():
         and np.array_equal(fast.distance_after, ref.distance_after)
         and fast.cost_after == ref.cost_after
     )
+    rss = _rss_peak_delta_mb()
     tracemalloc.start()
     reorient(segs, pivot, P)
     _, peak = tracemalloc.get_traced_memory()
@@ -70,12 +119,21 @@ def main():
     pen = (fast.penetration_before * 1e3, fast.penetration_after * 1e3)
     print(f"cost {fast.cost_before:.4f} -> {fast.cost_after:.4f} m, "
           f"penetration {pen[0]:.2f} -> {pen[1]:.2f} mm")  # fmt: skip
-    print(f"segment-candidate pairs evaluated: {fast.n_evaluated} of {4161 * 16}")
-    print(f"search: median {med * 1000:.1f} ms over {len(times)} runs "
-          f"(min {min(times) * 1000:.1f}, max {max(times) * 1000:.1f})")  # fmt: skip
-    print(f"plain loop reference: {t_ref * 1000:.0f} ms (1 run); ratio {t_ref / med:.1f}x")
+    print(f"segment-candidate pairs evaluated exactly: {fast.n_evaluated} of {4161 * 16}")
+    print(f"search: median {med * 1000:.1f} ms wall over {len(times)} runs "
+          f"(min {min(times) * 1000:.1f}, max {max(times) * 1000:.1f}); "
+          f"CPU median {np.median(cpu) * 1000:.1f} ms")  # fmt: skip
+    print(f"plain loop reference: {t_ref * 1000:.0f} ms (1 run, same process); "
+          f"ratio {t_ref / med:.1f}x")  # fmt: skip
     print(f"same result as the reference: {same}")
     print(f"peak memory of one search (tracemalloc): {peak / 1e6:.1f} MB")
+    print("peak RSS growth of a first search in a fresh process: "
+          + ("n/a" if rss is None else f"{rss:.1f} MB"))  # fmt: skip
+    try:
+        print(f"cpu affinity: {sorted(os.sched_getaffinity(0))}; load average: "
+              f"{', '.join(f'{x:.2f}' for x in os.getloadavg())}")  # fmt: skip
+    except (AttributeError, OSError):
+        pass
 
 
 if __name__ == "__main__":

@@ -144,3 +144,28 @@ def test_nearest_contacts_invalid_segments_and_errors():
         segment_surface_distances(segs, np.zeros((4, 2)))
     with pytest.raises(GeometryInputError, match="finite"):
         capsule_surface_distances(np.array([[np.nan, 0, 0]]), np.zeros(3), np.ones(3), 0.01)
+
+
+def test_segment_kernel_is_bit_identical_to_the_plain_formula():
+    # The in-place kernel must give exactly the plain expression's values (the search's
+    # brute-force equivalence and every caller rely on one rounding).
+    from grasptrace.proximity import _inv_or_zero, _segment_sq
+
+    rng = np.random.default_rng(3)
+    p = rng.normal(scale=0.1, size=(3, 5000))
+    a = rng.normal(scale=0.1, size=(3, 5000))
+    d = rng.normal(scale=0.05, size=(3, 5000))
+    d[:, :10] = 0.0  # zero-length bones
+    inv = _inv_or_zero(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    sq, t = _segment_sq(*p, *a, *d, inv)
+    vx, vy, vz = p - a
+    t_ref = np.clip((vx * d[0] + vy * d[1] + vz * d[2]) * inv, 0.0, 1.0)
+    ex, ey, ez = vx - t_ref * d[0], vy - t_ref * d[1], vz - t_ref * d[2]
+    assert np.array_equal(t, t_ref)
+    assert np.array_equal(sq, ex * ex + ey * ey + ez * ez)
+    # Scalars and broadcasting (points (m,) against geometry (k, 1)) work as before.
+    s0, _ = _segment_sq(0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+    assert s0 == 0.0
+    sq2, _ = _segment_sq(p[0], p[1], p[2], a[0, :4, None], a[1, :4, None], a[2, :4, None],
+                         d[0, :4, None], d[1, :4, None], d[2, :4, None], inv[:4, None])  # fmt: skip
+    assert sq2.shape == (4, 5000)

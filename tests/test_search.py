@@ -8,8 +8,8 @@ import pytest
 from grasptrace import hand
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import segment_surface_distances
-from grasptrace.rotations import candidate_set
-from grasptrace.search import SearchConfig, reorient, reorient_brute_force
+from grasptrace.rotations import axis_angle_matrices, candidate_set
+from grasptrace.search import SearchConfig, _Pools, _Problem, reorient, reorient_brute_force
 from grasptrace.transforms import make_transform, rotation_angle
 
 GRASP = dict(thumb_rotate=70, thumb_mcp=25, thumb_ip=25, thumb_abduction=25,
@@ -194,3 +194,154 @@ def test_bad_inputs_and_config():
         reorient(segs, np.zeros(3), np.zeros((0, 3)))
     with pytest.raises(Exception, match="pivot_W"):
         reorient(segs, np.array([np.nan, 0, 0]), _cylinder())
+
+
+# --------------------------------------------------------------------------- exact bounds
+# The search decides most (candidate, segment) pairs by bounds; each bound is checked here
+# against the plain evaluation, and the whole search against the plain loop on many cases.
+
+
+def _random_case(seed):
+    """A perturbed grasp around a jittered cylinder (or a plane under the palm)."""
+    rng = np.random.default_rng(seed)
+    deg = {k: v * rng.uniform(0.7, 1.3) for k, v in GRASP.items()}
+    segs = _hand(deg)
+    if seed % 4 == 3:  # a table under the palm: the palm's pieces and triangles are exercised
+        P = _plane(z=float(np.min(segs.palm[0][:, 2])) - 0.006 - rng.uniform(0, 0.004))
+        P = P[rng.permutation(P.shape[0])[:160]]
+    else:
+        P = _cylinder(n_around=12, n_h=8, r=rng.uniform(0.025, 0.035))
+        P += rng.normal(scale=0.002, size=P.shape)
+    pivot = rng.normal(scale=0.01, size=3)
+    axis = rng.normal(size=3)
+    R = axis_angle_matrices(axis / np.linalg.norm(axis), np.deg2rad(rng.uniform(2.0, 12.0)))
+    return segs.transformed(_about(R, pivot)), pivot, P
+
+
+def _drop_keypoints(segs_glove_deg, missing, pad):
+    glove = np.deg2rad([segs_glove_deg.get(c, 0.0) for c in hand.GLOVE18_COLUMNS])
+    kp = hand.segments_from_glove(glove[None], np.eye(4)[None])[0].copy()
+    kp[0, list(missing)] = np.nan
+    return hand.segments_from_keypoints(kp, np.eye(4)[None], pad=pad)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_equals_brute_force_on_many_cases(seed):
+    segs, pivot, P = _random_case(seed)
+    config = SearchConfig(step_deg=2.3, max_deg=46.0) if seed % 2 else SearchConfig(max_deg=23.0)
+    fast = reorient(segs, pivot, P, config)
+    ref = reorient_brute_force(segs, pivot, P, config)
+    _assert_same(fast, ref)
+    assert fast.n_evaluated < ref.n_evaluated  # the bounds did skip work
+
+
+@pytest.mark.parametrize("seed", [10, 11])
+def test_equals_brute_force_when_nothing_is_feasible(seed):
+    # The pivot inside the palm slab, and object points around it: deep under every rotation.
+    segs, _, P = _random_case(seed)
+    rng = np.random.default_rng(seed)
+    pivot = segs.palm[0].mean(axis=0)
+    P = np.concatenate([P, pivot + rng.normal(scale=0.001, size=(6, 3))])
+    config = SearchConfig(step_deg=2.3, max_deg=46.0)
+    fast = reorient(segs, pivot, P, config)
+    ref = reorient_brute_force(segs, pivot, P, config)
+    assert not ref.feasible and ref.n_feasible == 0
+    _assert_same(fast, ref)
+    assert any("least penetration" in w for w in fast.warnings)
+
+
+@pytest.mark.parametrize(("seed", "missing"), [(20, (12,)), (21, (8, 16)), (22, (4, 5))])
+def test_equals_brute_force_with_invalid_segments(seed, missing):
+    rng = np.random.default_rng(seed)
+    segs = _drop_keypoints(GRASP, missing, _hand().pad)
+    axis = rng.normal(size=3)
+    R = axis_angle_matrices(axis / np.linalg.norm(axis), np.deg2rad(rng.uniform(3.0, 9.0)))
+    pivot = rng.normal(scale=0.01, size=3)
+    moved = segs.transformed(_about(R, pivot))
+    P = _cylinder(n_around=12, n_h=8) + rng.normal(scale=0.002, size=(96, 3))
+    config = SearchConfig(step_deg=2.3, max_deg=46.0, max_penetration=0.0005)
+    fast = reorient(moved, pivot, P, config)
+    _assert_same(fast, reorient_brute_force(moved, pivot, P, config))
+    assert not fast.cost_segments[~moved.valid[0]].any()
+    assert np.all(fast.distance_after[~moved.valid[0]] == np.inf)
+
+
+def test_equals_brute_force_with_other_weights_and_radius():
+    segs, pivot, P = _random_case(5)
+    w = tuple(np.random.default_rng(5).uniform(0.0, 2.0, 16))
+    config = SearchConfig(step_deg=2.3, max_deg=46.0, weights=w, cost_radius=0.035,
+                          max_penetration=0.0)  # fmt: skip
+    _assert_same(reorient(segs, pivot, P, config), reorient_brute_force(segs, pivot, P, config))
+
+
+def _problem(seed=0):
+    segs, pivot, P = _random_case(seed)
+    return _Problem(segs, pivot, P, SearchConfig())
+
+
+def _exact_min(prob, J, S):
+    """Plain least distance of each (candidate, segment) pair over all object points."""
+    return np.array([prob.candidate_distances(j)[s].min() for j, s in zip(J, S, strict=True)])
+
+
+def test_centre_and_piece_bounds_bracket_the_least_distance():
+    prob = _problem(1)
+    rng = np.random.default_rng(0)
+    J = rng.integers(0, prob.N, 300)
+    S = rng.integers(0, 16, 300)
+    exact = _exact_min(prob, J, S)
+    for bound in (prob.centre_bound, prob.piece_bound):
+        lb, ub = bound(J, S)
+        assert np.all(lb <= exact) and np.all(exact <= ub)
+    lb_c, _ = prob.centre_bound(J, S)
+    lb_p, _ = prob.piece_bound(J, S)
+    long = prob.seg_pieces[S] > 1
+    assert np.mean(lb_p[long] > lb_c[long] + 1e-4) > 0.5  # the pieces are the tighter bound
+
+
+def test_ball_eval_is_exact_within_its_band_and_a_bound_beyond():
+    prob = _problem(2)
+    rng = np.random.default_rng(1)
+    J = rng.integers(0, prob.N, 400)
+    S = rng.integers(0, 16, 400)
+    exact = _exact_min(prob, J, S)
+    band = rng.uniform(-0.002, 0.02, 400)
+    v, arg = prob.ball_eval(J, S, band)
+    inside = v <= band
+    assert inside.any() and (~inside).any()
+    assert np.array_equal(v[inside], exact[inside])  # bit-identical to the plain evaluation
+    assert np.all(exact[~inside] > band[~inside])
+    found = arg >= 0
+    assert np.array_equal(prob.pair_distances(J[found], S[found], arg[found]), v[found])
+    # exact_eval is exact given any upper bound (here: one point's distance).
+    seed_d = prob.pair_distances(J, S, np.zeros(400, int))
+    assert np.array_equal(prob.exact_eval(J, S, seed_d)[0], exact)
+
+
+def test_perp_bounds_the_movement_along_an_axis():
+    prob = _problem(3)
+    cs = prob.cands
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        a = int(rng.integers(len(cs.axes)))
+        k0, k1 = rng.integers(0, cs.n_steps + 1, 2)
+        j0, j1 = (0 if k == 0 else 1 + a * cs.n_steps + k - 1 for k in (k0, k1))
+        bound = 2 * np.sin(0.5 * abs(k1 - k0) * cs.step) * prob.perp[a]
+        ends = [prob.capA, prob.capA + prob.capD]
+        for end in ends:
+            move = np.linalg.norm(end[j1] - end[j0], axis=1)
+            assert np.all(move <= bound[1:] + 1e-15)
+        # and the least distances move no more than that
+        d0, d1 = (prob.candidate_distances(j).min(axis=1) for j in (j0, j1))
+        ok = prob.valid
+        assert np.all(np.abs(d1 - d0)[ok] <= bound[ok] + 1e-12)
+
+
+def test_pools_store_and_gather():
+    pools = _Pools(5)
+    pools.store(np.array([3, 1]), np.array([7, 8, 9, 4]), np.array([3, 1]), 2, np.array([0.1, 0.2]))
+    pools.store(np.array([0]), np.arange(20000), np.array([20000]), 4, np.array([0.3]))  # grows
+    idx, lens = pools.gather(np.array([1, 3, 2, 0]))
+    assert lens.tolist() == [1, 3, 0, 20000]
+    assert idx[:4].tolist() == [4, 7, 8, 9] and np.array_equal(idx[4:], np.arange(20000))
+    assert pools.k[3] == 2 and pools.band[0] == 0.3 and pools.band[2] == -np.inf

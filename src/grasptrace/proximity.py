@@ -63,9 +63,19 @@ def _inv_or_zero(x: np.ndarray) -> np.ndarray:
 def _segment_sq(px, py, pz, ax, ay, az, dx, dy, dz, inv_dd):
     """Squared distance from points to segments a + t d, t in [0, 1], and the t attained."""
     vx, vy, vz = px - ax, py - ay, pz - az
-    t = np.clip((vx * dx + vy * dy + vz * dz) * inv_dd, 0.0, 1.0)
+    # The same sums as (vx * dx + vy * dy + vz * dz) and (ex * ex + ey * ey + ez * ez), left
+    # to right, accumulated in place (the operands have one shape).
+    dot = vx * dx
+    dot += vy * dy
+    dot += vz * dz
+    t = np.minimum(np.maximum(dot * inv_dd, 0.0), 1.0)
     ex, ey, ez = vx - t * dx, vy - t * dy, vz - t * dz
-    return ex * ex + ey * ey + ez * ez, t
+    ex *= ex
+    ey *= ey
+    ex += ey
+    ez *= ez
+    ex += ez
+    return ex, t
 
 
 # Per-triangle constants of the exact point-triangle distance, packed as 25 fields so that a

@@ -10,24 +10,35 @@ object at the candidate pose). Ties go to the smaller angle, then to the lower c
 If no candidate is feasible the least penetration is chosen, with a warning.
 
 Every candidate is decided (the paper's direct search), with exact bounds that skip work without
-changing the answer:
+changing the answer. For a pair (candidate, segment) with least surface distance d:
 
-- *Ball culling.* An object point farther than ``rho + r + band`` from a segment's centre
-  (``rho`` the bone's or palm's bounding radius about that centre, ``r`` the radius or half
-  thickness) has surface distance above ``band``; a k-d tree of the object returns the points
-  inside that ball, and only they are evaluated. A least distance found in the ball that is at
-  most ``band`` is therefore exact; otherwise it is only known to exceed ``band``.
-- *Infeasibility certificates.* Along each axis the candidates are visited by increasing angle;
-  the deepest object point of each segment at the previous step is tested first, and a single
-  point deeper than ``max_penetration`` proves the candidate infeasible without evaluating it.
-- *Branch and bound.* Distances known only to exceed ``band`` are computed against every
-  object point only for feasible candidates whose cost lower bound does not exceed the best
-  exact cost (and, when nothing is feasible, candidates are evaluated in full only where their
-  certified penetration does not exceed the least exact penetration).
+- *Culling balls.* A segment is covered by pieces (the palm's two triangles; each bone cut into
+  pieces of half length <= ``_PIECE_RHO``), piece i within ``rho_i`` of its centre ``c_i``.
+  An object point q has surface distance >= |q - c_i| - rho_i - r for the piece holding its
+  nearest segment point, so every point within ``band`` of the surface lies in one of the
+  balls of radius ``band + rho_i + r``; the least distance v over those points is exact when
+  v <= band, and otherwise d > band.
+- *Nearest-point bounds.* ``min_i (delta_i - rho_i - r) <= d`` with ``delta_i`` the distance
+  of the object point nearest ``c_i`` (k-d tree); that point's exact distance is >= d.
+- *Axis chains.* Along each axis the candidates are visited by increasing angle. A rotation by
+  n more steps about axis u moves the segment by at most ``2 sin(n step / 2) perp``, ``perp``
+  the largest distance of its vertices from the axis line, and d by no more (a Lipschitz
+  bound). Each chain keeps, per segment, a seed (its nearest point when last evaluated: an
+  upper bound, and a single point deeper than ``max_penetration`` proves the candidate
+  infeasible) and a pool: the points of a culling ball queried with a margin, which still holds
+  every point within ``band - move`` of the surface after the segment moved by ``move``, so
+  the next steps are evaluated on it without a new query.
+- Feasibility: a segment is evaluated only where its Lipschitz bound does not clear
+  ``-max_penetration``; each evaluation gives d exactly or certifies it above the threshold.
+- *Branch and bound* on the cost: candidates whose cost lower bound exceeds the least upper
+  bound (seed distances) are discarded; the others' bounds are tightened (centre, then pieces)
+  and the remaining ones evaluated exactly, the most promising first. When nothing is
+  feasible, candidates whose certified penetration does not exceed the least exact penetration
+  are evaluated in full.
 
 All distances come from the same arithmetic (:mod:`grasptrace.proximity` kernels on the same
 rotated geometry, computed once), so :func:`reorient` returns exactly what the plain loop
-:func:`reorient_brute_force` returns.
+:func:`reorient_brute_force` returns; every bound is applied with a slack far above rounding.
 """
 
 from __future__ import annotations
@@ -56,13 +67,24 @@ __all__ = ["SearchConfig", "Reorientation", "reorient", "reorient_brute_force"]
 
 # Relative safety on ball radii so that rounding can never drop a point on the boundary.
 _BALL_SLACK = 1e-9
-# Candidates completed per round of the cost branch and bound.
-_BATCH = 64
 # Absolute slack (m) on bound decisions: a bound decides only when it clears the threshold by
 # far more than the rounding of the distances (~1e-16 m); closer cases are evaluated.
 _SLACK = 1e-9
 # Candidates completed per round of the cost branch and bound.
 _BATCH = 64
+# Along the axis chains, cost segments are certified above this distance (m) (known exactly
+# below it), the others above -max_penetration; an evaluation certifies a band (m) above that
+# so that the chain's Lipschitz bound holds for a few steps after it. Speed only: the answer
+# does not depend on them.
+_COST_BAND = 0.0
+_COST_HEADROOM = 0.003
+_FEAS_HEADROOM = 0.003
+# Half length (m) of the bone pieces the culling balls are centred on.
+_PIECE_RHO = 0.01
+# A chain's point pool is queried with a margin for this many steps of rotation.
+_POOL_STEPS = 3
+# Triples evaluated per numpy batch (cache-sized).
+_CHUNK = 16384
 
 
 @dataclass(frozen=True)
@@ -211,33 +233,68 @@ class _Problem:
         A0 = np.where(cap_ok, a[0], pivot) - pivot
         B0 = np.where(cap_ok, b[0], pivot) - pivot
         P0 = (palm[0] if self.valid[0] else np.broadcast_to(pivot, (4, 3))) - pivot
-        G = np.concatenate([A0, B0, P0])  # (34, 3)
-        R = self.cands.R
-        # Explicit sums (no BLAS) so every candidate's geometry has one fixed rounding.
-        Gr = R[:, None, :, 0] * G[None, :, None, 0]
-        Gr = Gr + R[:, None, :, 1] * G[None, :, None, 1]
-        Gr = Gr + R[:, None, :, 2] * G[None, :, None, 2]
+        half_len = 0.5 * np.linalg.norm(B0 - A0, axis=1)
+        palm_mean = P0.mean(axis=0)
+        palm_rho = np.max(np.linalg.norm(P0 - palm_mean, axis=1))
+        self.rho = np.concatenate([[palm_rho], half_len]) * (1 + _BALL_SLACK) + 1e-12
+        self.rho_r = self.rho + np.concatenate([[self.h], self.radius])
+        # Culling pieces: the palm's two triangles and each bone cut into pieces of half
+        # length <= _PIECE_RHO. Every point of a segment lies within its piece's rho of the
+        # piece's centre, so the union of the pieces' balls of radius band + rho + r holds
+        # every object point within band of the segment's surface.
+        tri = (P0[[0, 1, 2]], P0[[0, 2, 3]])
+        tri_mean = np.stack([t.mean(axis=0) for t in tri])
+        tri_rho = [
+            np.max(np.linalg.norm(t - m, axis=1)) for t, m in zip(tri, tri_mean, strict=True)
+        ]
+        n_cut = np.maximum(1, np.ceil(half_len / _PIECE_RHO)).astype(int)
+        cap_of = np.repeat(np.arange(15), n_cut)
+        frac = np.arange(cap_of.shape[0]) - np.repeat(np.cumsum(n_cut) - n_cut, n_cut) + 0.5
+        frac = frac / n_cut[cap_of]
+        pieces0 = A0[cap_of] + frac[:, None] * (B0 - A0)[cap_of]
+        pseg = np.concatenate([[0, 0], cap_of + 1])
+        prho = np.concatenate([tri_rho, half_len[cap_of] / n_cut[cap_of]])
+        self.piece_rho_r = (prho * (1 + _BALL_SLACK) + 1e-12) + (self.rho_r - self.rho)[pseg]
+        self.seg_pieces = np.bincount(pseg, minlength=16)
+        self.seg_first = np.cumsum(self.seg_pieces) - self.seg_pieces
+
+        # Every candidate's geometry, computed once and shared by every evaluation (and by the
+        # brute-force reference): bone ends, palm corners, segment centres, piece centres.
+        G = np.concatenate(
+            [A0, B0, P0, palm_mean[None], 0.5 * (A0 + B0), tri_mean, pieces0]
+        )  # (50 + n_pieces, 3)
+        Gr = np.ascontiguousarray(np.matmul(self.cands.R, G.T).transpose(0, 2, 1))
         self.capA = Gr[:, :15]
         capB = Gr[:, 15:30]
+        palm_r = Gr[:, 30:34]
+        self.centre_all = Gr[:, 34:50]  # (N, 16, 3): palm's mean corner, bones' middles
+        self.piece_c = Gr[:, 50:]  # (N, n_pieces, 3): the palm's two triangles, bone pieces
         self.capD = capB - self.capA
         d = self.capD
         self.capInv = _inv_or_zero(
             d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
         )
-        self.capC = 0.5 * (self.capA + capB)
-        palm_r = Gr[:, 30:34]
+        # Flat, contiguous components (index j * 15 + s - 1) for cheap per-triple gathers.
+        self._cap = np.stack(
+            [*np.moveaxis(self.capA, -1, 0), *np.moveaxis(d, -1, 0), self.capInv]
+        ).reshape(7, -1)
+        self._X3 = np.ascontiguousarray(self.X.T)  # (3, m)
         t1, t2 = _palm_tris(palm_r)
         self.palmT = np.stack([t1, t2], axis=0).transpose(0, 2, 1).copy()  # (2, 25, N)
-        self.palmC = palm_r.mean(axis=1)
-        half_len = 0.5 * np.linalg.norm(B0 - A0, axis=1)
-        palm_rho = np.max(np.linalg.norm(P0 - P0.mean(axis=0), axis=1))
-        self.rho = np.concatenate([[palm_rho], half_len]) * (1 + _BALL_SLACK) + 1e-12
-        self.rho_r = self.rho + np.concatenate([[self.h], self.radius])
-        # Farthest point of each segment's bone or palm from the pivot (bounds motion).
-        self.reach = np.concatenate(
-            [[np.max(np.linalg.norm(P0, axis=1))],
-             np.maximum(np.linalg.norm(A0, axis=1), np.linalg.norm(B0, axis=1))]
-        ) * (1 + _BALL_SLACK)  # fmt: skip
+        # Per axis and segment: the largest distance of the bone's ends (the palm's corners)
+        # from the axis line through the pivot. A rotation by t about that axis moves every
+        # point of the segment by at most 2 sin(t / 2) times it (distance to a line is convex,
+        # so its maximum over a segment or quadrilateral is at a vertex).
+        u = self.cands.axes  # (n_axes, 3)
+
+        def perp(v: np.ndarray) -> np.ndarray:  # v (k, 3) -> (n_axes, k)
+            along = u @ v.T
+            off = v[None, :, :] - along[:, :, None] * u[:, None, :]
+            return np.linalg.norm(off, axis=-1)
+
+        cap_perp = np.maximum(perp(A0), perp(B0))
+        palm_perp = np.max(perp(P0), axis=1, keepdims=True)
+        self.perp = np.concatenate([palm_perp, cap_perp], axis=1) * (1 + _BALL_SLACK) + 1e-12
         self._tree: cKDTree | None = None
 
     @property
@@ -251,22 +308,27 @@ class _Problem:
         """Surface distances of (candidate J, segment S, object point idx) triples, flat (p,)."""
         out = np.empty(J.shape[0])
         palm = S == 0
-        if np.any(palm):
+        n_palm = int(np.count_nonzero(palm))
+        if n_palm:
             j, i = J[palm], idx[palm]
             px, py, pz = self.px[i], self.py[i], self.pz[i]
             sq1 = _tri_sq(px, py, pz, self.palmT[0][:, j])
             sq2 = _tri_sq(px, py, pz, self.palmT[1][:, j])
             out[palm] = np.sqrt(np.minimum(sq1, sq2)) - self.h
-        cap = ~palm
-        if np.any(cap):
-            j, s, i = J[cap], S[cap] - 1, idx[cap]
-            a, d = self.capA[j, s], self.capD[j, s]
-            sq, _ = _segment_sq(
-                self.px[i], self.py[i], self.pz[i],
-                a[:, 0], a[:, 1], a[:, 2], d[:, 0], d[:, 1], d[:, 2],
-                self.capInv[j, s],
-            )  # fmt: skip
-            out[cap] = np.sqrt(sq) - self.radius[s]
+        if n_palm < J.shape[0]:
+            if n_palm:
+                cap = ~palm
+                J, S, idx = J[cap], S[cap], idx[cap]
+            s = S - 1
+            ax, ay, az, dx, dy, dz, inv = np.take(self._cap, J * 15 + s, axis=1)
+            px, py, pz = np.take(self._X3, idx, axis=1)
+            sq, _ = _segment_sq(px, py, pz, ax, ay, az, dx, dy, dz, inv)
+            d = np.sqrt(sq, out=sq)
+            d -= self.radius[s]
+            if n_palm:
+                out[cap] = d
+            else:
+                out = d
         return out
 
     def candidate_distances(self, j: int) -> np.ndarray:
@@ -287,51 +349,169 @@ class _Problem:
         out[~self.valid] = np.inf
         return out
 
-    def centres(self, J: np.ndarray, S: np.ndarray) -> np.ndarray:
-        """Centres (p, 3) of segments S of candidates J (palm: mean corner; capsule: mid-bone)."""
-        return np.where((S == 0)[:, None], self.palmC[J], self.capC[J, np.maximum(S - 1, 0)])
-
     def centre_bound(self, J: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Nearest-point distance of each pair's centre and the lower bound it gives.
+        """Lower and upper bounds of each pair's least distance from its centre's nearest point.
 
         Every object point q has surface distance >= |q - c| - rho - r, so the least distance
-        of the pair is at least ``delta - rho - r``.
+        of the pair is at least ``delta - rho - r`` (``delta`` the distance of the point
+        nearest the centre c); that point's exact distance is an upper bound.
         """
-        delta, _ = self.tree.query(self.centres(J, S), k=1)
-        return delta, delta - self.rho_r[S] - _SLACK
+        delta, i = self.tree.query(self.centre_all[J, S], k=1)
+        return delta - self.rho_r[S] - _SLACK, self.pair_distances(J, S, i)
 
-    def exact_eval(
-        self, J: np.ndarray, S: np.ndarray, delta: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Exact least distances (and points) of (candidate, segment) pairs.
+    def piece_bound(self, J: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`centre_bound`, from the nearest points of the segment's culling pieces.
 
-        The point nearest the centre c (at ``delta``) has surface distance <= delta - r, so the
-        least-distance point q* satisfies |q* - c| - rho - r <= delta - r: it lies in the ball
-        of radius delta + rho about c, and only that ball's points are evaluated.
+        A point's nearest point on the segment lies in some piece, within that piece's rho of
+        its centre; so the least distance is at least ``min_i (delta_i - rho_i - r)``.
         """
         p = J.shape[0]
-        dmin = np.full(p, np.inf)
-        arg = np.full(p, -1)
+        n = self.seg_pieces[S]
+        rows = np.repeat(np.arange(p), n)
+        first = np.cumsum(n) - n
+        pid = np.repeat(self.seg_first[S] - first, n) + np.arange(rows.shape[0])
+        delta, i = self.tree.query(self.piece_c[J[rows], pid], k=1)
+        lb = np.minimum.reduceat(delta - self.piece_rho_r[pid], first) - _SLACK
+        up = np.minimum.reduceat(self.pair_distances(J[rows], S[rows], i), first)
+        return lb, up
+
+    def ball_points(self, J: np.ndarray, S: np.ndarray, band: np.ndarray):
+        """Object points that can lie within ``band`` of each pair's segment surface.
+
+        The points within ``band + rho + r`` of the segment's culling pieces (duplicates
+        possible). Returns flat indices (t,), pair after pair, and their counts (p,).
+        """
+        p = J.shape[0]
         if p == 0:
-            return dmin, arg
-        radius = (delta + self.rho[S]) * (1 + _BALL_SLACK) + 1e-12
-        lists = self.tree.query_ball_point(self.centres(J, S), radius, return_sorted=False)
-        lens = np.fromiter(map(len, lists), dtype=np.intp, count=p)
-        total = int(lens.sum())
-        idx = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp, count=total)
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        n = self.seg_pieces[S]
+        rows = np.repeat(np.arange(p), n)
+        first = np.cumsum(n) - n
+        pid = np.repeat(self.seg_first[S] - first, n) + np.arange(rows.shape[0])
+        radius = (band[rows] + self.piece_rho_r[pid]) * (1 + _BALL_SLACK) + 1e-12
+        lists = self.tree.query_ball_point(
+            self.piece_c[J[rows], pid], np.maximum(radius, 0.0), return_sorted=False
+        )
+        lens_rows = np.fromiter(map(len, lists), dtype=np.intp, count=rows.shape[0])
+        idx = np.fromiter(
+            itertools.chain.from_iterable(lists), dtype=np.intp, count=int(lens_rows.sum())
+        )
+        return idx, np.add.reduceat(lens_rows, first)
+
+    def list_eval(
+        self, J: np.ndarray, S: np.ndarray, idx: np.ndarray, lens: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Least distance of each pair over its listed object points.
+
+        Parameters
+        ----------
+        J, S : (p,) int
+            Candidates and segments.
+        idx : (t,) int
+            Object points, pair after pair (``lens[i]`` of them for pair i).
+        lens : (p,) int
+
+        Returns
+        -------
+        v : (p,) float
+            Least surface distance over the listed points, m; +inf for an empty list.
+        arg : (p,) int
+            Object point attaining it (the first listed), -1 for an empty list.
+        """
+        p = J.shape[0]
+        v = np.full(p, np.inf)
+        arg = np.full(p, -1)
+        total = idx.shape[0]
+        if total == 0:
+            return v, arg
         q = np.repeat(np.arange(p), lens)  # the pair of each (pair, point) triple
         d = np.empty(total)
-        per = int(self.config.chunk_elements)
+        per = min(int(self.config.chunk_elements), _CHUNK)
+        Jq, Sq = J[q], S[q]
         for start in range(0, total, per):
             sl = slice(start, start + per)
-            d[sl] = self.pair_distances(J[q[sl]], S[q[sl]], idx[sl])
-        starts = np.cumsum(lens) - lens  # every ball holds the centre's nearest point
-        dmin = np.minimum.reduceat(d, starts)
+            d[sl] = self.pair_distances(Jq[sl], Sq[sl], idx[sl])
+        nz = lens > 0
+        starts = (np.cumsum(lens) - lens)[nz]
+        v[nz] = np.minimum.reduceat(d, starts)
         # First triple of each pair attaining its minimum.
-        hit = np.flatnonzero(d == dmin[q])
+        hit = np.flatnonzero(d == v[q])
         first = hit[np.concatenate([[True], q[hit[1:]] != q[hit[:-1]]])]
         arg[q[first]] = idx[first]
-        return dmin, arg
+        return v, arg
+
+    def ball_eval(
+        self, J: np.ndarray, S: np.ndarray, band: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Least distance over the object points that can lie within ``band`` of each pair.
+
+        An object point q with surface distance <= band lies within ``band + rho + r`` of the
+        centre of one of the segment's culling pieces; those points are found with the k-d tree
+        and evaluated. The returned
+        least distance v (over those points; +inf if none) is therefore exact where
+        ``v <= band``; otherwise the pair's least distance exceeds ``band``.
+
+        Returns
+        -------
+        v : (p,) float
+        arg : (p,) int
+            Object point attaining v (first in ball order), -1 where the ball is empty.
+        """
+        idx, lens = self.ball_points(J, S, band)
+        return self.list_eval(J, S, idx, lens)
+
+    def exact_eval(
+        self, J: np.ndarray, S: np.ndarray, upper: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Exact least distances (and points) of pairs, given upper bounds of them.
+
+        ``upper`` must be at least each pair's least distance (e.g. one object point's exact
+        distance): every point that can attain it lies in the ball of :meth:`ball_eval`. Pairs
+        whose ball (by rounding) misses it are evaluated against every object point.
+        """
+        v, arg = self.ball_eval(J, S, upper)
+        miss = np.flatnonzero(~(v <= upper))
+        for k in miss:  # never in practice: a safety net, not a hot path
+            dk = self.pair_distances(
+                np.full(self.m, J[k]), np.full(self.m, S[k]), np.arange(self.m)
+            )
+            arg[k] = int(np.argmin(dk))
+            v[k] = dk[arg[k]]
+        return v, arg
+
+
+class _Pools:
+    """Point pools of the axis chains (one per axis and segment), stored flat.
+
+    Pool i holds every object point within ``band[i]`` of the segment's surface at step
+    ``k[i]`` (:meth:`_Problem.ball_points`); after a rotation that moves the segment by at most
+    ``move`` it still holds every point within ``band[i] - move`` of it.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.start = np.zeros(n, np.intp)
+        self.len = np.zeros(n, np.intp)
+        self.k = np.zeros(n)
+        self.band = np.full(n, -np.inf)
+        self.buf = np.empty(1 << 14, np.intp)
+        self.used = 0
+
+    def store(self, ids: np.ndarray, idx: np.ndarray, lens: np.ndarray, k: int, band: np.ndarray):
+        total = idx.shape[0]
+        if self.used + total > self.buf.shape[0]:
+            grown = np.empty(max(2 * self.buf.shape[0], self.used + total), np.intp)
+            grown[: self.used] = self.buf[: self.used]
+            self.buf = grown
+        self.buf[self.used : self.used + total] = idx
+        self.start[ids] = self.used + np.cumsum(lens) - lens
+        self.len[ids], self.k[ids], self.band[ids] = lens, k, band
+        self.used += total
+
+    def gather(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pools of ``ids``, pool after pool (flat indices), and their sizes."""
+        lens = self.len[ids]
+        offset = np.repeat(self.start[ids] - (np.cumsum(lens) - lens), lens)
+        return self.buf[offset + np.arange(offset.shape[0])], lens
 
 
 def _cost(dmin: np.ndarray, S: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -378,9 +558,12 @@ def _result(prob, j, d_before, d_after, S, cost_b, cost_a, feasible, n_feasible,
     )
 
 
-def _prologue(prob: _Problem) -> tuple[np.ndarray, np.ndarray, list[str], bool]:
-    """Measured-pose distances, cost segments, warnings, and whether to stop at the identity."""
-    d0 = prob.candidate_distances(0).min(axis=1)
+def _prologue(prob: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], bool]:
+    """Measured-pose distances and their points, cost segments, warnings, and whether to stop
+    at the identity."""
+    dist0 = prob.candidate_distances(0)
+    d0 = dist0.min(axis=1)
+    arg0 = np.where(prob.valid, dist0.argmin(axis=1), -1)
     warnings: list[str] = []
     names = hand.SEGMENT_NAMES
     if not prob.valid.all():
@@ -391,14 +574,14 @@ def _prologue(prob: _Problem) -> tuple[np.ndarray, np.ndarray, list[str], bool]:
     S = prob.valid & (d0 <= prob.config.cost_radius)
     if not prob.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")
-        return d0, S, warnings, True
+        return d0, arg0, S, warnings, True
     if not S.any():
         warnings.append(
             f"no hand segment is within {prob.config.cost_radius} m of the object in the "
             f"measured pose (nearest {float(np.min(d0)):.4f} m); the hand was not re-oriented"
         )
-        return d0, S, warnings, True
-    return d0, S, warnings, False
+        return d0, arg0, S, warnings, True
+    return d0, arg0, S, warnings, False
 
 
 def _infeasible_warning(config: SearchConfig, pen: float) -> str:
@@ -435,101 +618,181 @@ def reorient(
         cost, with a warning.
     """
     prob = _Problem(segments, pivot_W, object_points_W, config)
-    d0, S, warnings, stop = _prologue(prob)
+    d0, arg0, S, warnings, stop = _prologue(prob)
     if stop:
         return _identity_result(prob, d0, warnings)
     cands, N, max_pen, valid = prob.cands, prob.N, config.max_penetration, prob.valid
     n_axes, n_steps = len(cands.axes), cands.n_steps
 
     # Per candidate and segment: the least distance where known (dval, exact), else a lower
-    # bound (lbound); penetration certificates where the candidate was proved infeasible.
+    # bound (lbound) and an upper bound (ubound: one object point's exact distance);
+    # penetration certificates where the candidate was proved infeasible.
     dval = np.full((N, 16), np.inf)
     exact = np.zeros((N, 16), bool)
     lbound = np.full((N, 16), -np.inf)
+    ubound = np.full((N, 16), np.inf)
     proved = np.zeros(N, bool)
     pen_lb = np.zeros(N)
     pen_known = np.zeros(N, bool)  # pen_lb is the exact penetration
     proved[0], pen_lb[0], pen_known[0] = _pen(d0) > max_pen, _pen(d0), True
-    dval[0], exact[0], lbound[0] = d0, True, d0
-    arg0 = np.where(valid, prob.candidate_distances(0).argmin(axis=1), -1)
-    n_eval_pairs = int(valid.sum())
+    dval[0], exact[0], lbound[0], ubound[0] = d0, valid, d0, d0
+
+    # Each segment must be certified above the feasibility threshold; cost segments above
+    # _COST_BAND too (known exactly below it), which gives the cost bounds a start.
+    threshold = -max_pen + _SLACK
+    need_at = np.where(S, max(_COST_BAND, threshold), threshold)
+    band_at = need_at + np.where(S, _COST_HEADROOM, _FEAS_HEADROOM)
 
     # Chain state of each axis: the last lower bound of each segment and the step it holds at;
-    # the certificate point of each segment (its deepest point when last evaluated).
+    # the seed point of each segment (its nearest point when last evaluated).
     ref_lb = np.repeat(d0[None], n_axes, axis=0)
     ref_k = np.zeros((n_axes, 16))
-    cert = np.repeat(arg0[None], n_axes, axis=0)
-    seg_ids = np.broadcast_to(np.arange(16), (n_axes, 16))
-    threshold = -max_pen + _SLACK
+    seed = np.repeat(arg0[None], n_axes, axis=0)
+    seed_at = np.repeat(arg0[None], N, axis=0)  # the seed point of each pair's step
+    axis_base = 1 + np.arange(n_axes) * n_steps
+    pools = _Pools(n_axes * 16)
     for k in range(1, n_steps + 1):
-        J = 1 + np.arange(n_axes) * n_steps + (k - 1)
-        jj = np.broadcast_to(J[:, None], (n_axes, 16))
-        has = cert >= 0
+        J = axis_base + (k - 1)
+        # Lipschitz bound: a rotation by n more steps moves segment s by at most
+        # 2 sin(n step / 2) perp[axis, s], and its least distance by no more.
+        lb = ref_lb - 2.0 * np.sin(0.5 * (k - ref_k) * cands.step) * prob.perp - _SLACK
+        lb_k = np.where(valid[None, :], lb, np.inf)
+        # Upper bounds from the seed points (and infeasibility certificates), for the
+        # segments to be decided; the others' are made when needed (from seed_at).
+        seed_at[J] = seed
+        rows, cols = np.nonzero(valid[None, :] & (lb < need_at[None, :]))
         dc = np.full((n_axes, 16), np.inf)
-        dc[has] = prob.pair_distances(jj[has], seg_ids[has], cert[has])
+        dc[rows, cols] = prob.pair_distances(J[rows], cols, seed[rows, cols])
+        ubound[J] = dc
         bad = np.min(dc, axis=1) < -max_pen
         proved[J[bad]] = True
         pen_lb[J[bad]] = -np.min(dc[bad], axis=1)
-        # Lipschitz bound: a rotation by n more steps moves every point of segment s by at
-        # most 2 sin(n step / 2) |x|_max, and its least distance by no more.
-        lb = ref_lb - 2.0 * np.sin(0.5 * (k - ref_k) * cands.step) * prob.reach - _SLACK
-        need = valid[None, :] & ~bad[:, None] & (lb < threshold)
-        r, s = np.nonzero(need)
-        lb_k = np.where(valid[None, :], lb, np.inf)
+        r, s = np.nonzero(valid[None, :] & ~bad[:, None] & (lb < need_at[None, :]))
         if r.size:
-            delta, lbc = prob.centre_bound(J[r], s)
-            ref_lb[r, s], ref_k[r, s], lb_k[r, s] = lbc, k, lbc
-            close = lbc < threshold
-            r, s, delta = r[close], s[close], delta[close]
-            n_eval_pairs += r.size
-            dm, ar = prob.exact_eval(J[r], s, delta)
-            dval[J[r], s], exact[J[r], s] = dm, True
-            lb_k[r, s] = ref_lb[r, s] = dm
-            cert[r, s] = ar
-            deep = dm < -max_pen
+            u = dc[r, s]
+            # Far pairs: the centre's nearest point may bound them (and is a seed).
+            far = np.flatnonzero(u - prob.rho[s] > need_at[s])
+            if far.size:
+                rf, sf = r[far], s[far]
+                lbc, un = prob.centre_bound(J[rf], sf)
+                u[far] = np.minimum(u[far], un)
+                ubound[J[rf], sf] = u[far]
+                ok = lbc >= need_at[sf]
+                ref_lb[rf[ok], sf[ok]], ref_k[rf[ok], sf[ok]] = lbc[ok], k
+                lb_k[rf[ok], sf[ok]] = lbc[ok]
+                keep = np.ones(r.size, bool)
+                keep[far[ok]] = False
+                r, s, u = r[keep], s[keep], u[keep]
+            ubound[J[r], s] = u
+            # Evaluate on the chain's pool where it still holds every point that can be within
+            # b of the segment; re-query the others, with a margin for the next steps.
+            b = np.minimum(u, band_at[s])
+            ids = r * 16 + s
+            move = 2.0 * np.sin(0.5 * (k - pools.k[ids]) * cands.step) * prob.perp[r, s]
+            cover = pools.band[ids] - move
+            nq = np.flatnonzero(~(cover >= b))
+            if nq.size:
+                rq, sq = r[nq], s[nq]
+                margin = 2.0 * np.sin(0.5 * _POOL_STEPS * cands.step) * prob.perp[rq, sq]
+                band_q = b[nq] + margin
+                idx, lens = prob.ball_points(J[rq], sq, band_q)
+                pools.store(ids[nq], idx, lens, k, band_q)
+                cover[nq] = band_q
+            idx, lens = pools.gather(ids)
+            v, arg = prob.list_eval(J[r], s, idx, lens)
+            hit = v <= cover
+            rh, sh, vh = r[hit], s[hit], v[hit]
+            dval[J[rh], sh], exact[J[rh], sh] = vh, True
+            ubound[J[r], s] = np.minimum(u, v)
+            lbv = np.minimum(v, cover)
+            lb_k[r, s] = ref_lb[r, s] = lbv
+            ref_k[r, s] = k
+            found = arg >= 0
+            seed[r[found], s[found]] = arg[found]
+            deep = hit & (v < -max_pen)
             if np.any(deep):
                 # Found by evaluation: every other segment is certified shallower than
                 # max_pen, so this penetration is the candidate's exact one.
                 depth = np.zeros(n_axes)
-                np.maximum.at(depth, r[deep], -dm[deep])
-                hit = depth > 0
-                proved[J[hit]] = True
-                pen_lb[J[hit]] = depth[hit]
-                pen_known[J[hit]] = True
+                np.maximum.at(depth, r[deep], -v[deep])
+                got = depth > 0
+                proved[J[got]] = True
+                pen_lb[J[got]] = depth[got]
+                pen_known[J[got]] = True
         lbound[J] = lb_k
 
     feasible = ~proved
     n_feasible = int(feasible.sum())
     angle = cands.angle
+    n_eval = 0
+    tier = np.zeros((N, 16), np.int8)  # cost bounds tried: 0 none, 1 centre, 2 pieces
 
-    def complete(rows: np.ndarray, mask: np.ndarray) -> int:
-        """Make the distances of candidates ``rows`` on segments ``mask`` exact."""
-        r, s = np.nonzero((~exact[rows]) & mask[None, :])
-        Jr = rows[r]
-        delta, _ = prob.centre_bound(Jr, s)
-        dval[Jr, s], _ = prob.exact_eval(Jr, s, delta)
+    def complete(rows_: np.ndarray, mask: np.ndarray) -> None:
+        """Make the distances of candidates ``rows_`` on segments ``mask`` exact."""
+        r, s = np.nonzero((~exact[rows_]) & mask[None, :])
+        Jr = rows_[r]
+        missing = ~np.isfinite(ubound[Jr, s])
+        if missing.any():
+            Jm, sm = Jr[missing], s[missing]
+            ubound[Jm, sm] = prob.pair_distances(Jm, sm, seed_at[Jm, sm])
+        dval[Jr, s], _ = prob.exact_eval(Jr, s, ubound[Jr, s])
         exact[Jr, s] = True
-        return r.size
+        ubound[Jr, s] = dval[Jr, s]
 
     if n_feasible:
+        # Per candidate: cost lower and upper bounds, whether its cost is exact, and the exact
+        # cost (inf until then); kept up to date for the rows that change.
+        lb_cost = np.full(N, np.inf)
+        ub_cost = np.full(N, np.inf)
+        exact_cost = np.zeros(N, bool)
+        cost_known = np.full(N, np.inf)
+
+        def update(rows_: np.ndarray) -> None:
+            e = exact[rows_]
+            lb_cost[rows_] = _cost(np.where(e, dval[rows_], lbound[rows_]), S, prob.w) - _SLACK
+            ub_cost[rows_] = _cost(np.where(e, dval[rows_], ubound[rows_]), S, prob.w)
+            exact_cost[rows_] = np.all(e | ~S[None, :], axis=1)
+            cost_known[rows_] = np.where(exact_cost[rows_], ub_cost[rows_], np.inf)
+
+        rows_f = np.flatnonzero(feasible)
+        r, s = np.nonzero(~np.isfinite(ubound[rows_f]) & S[None, :])
+        Jr = rows_f[r]
+        ubound[Jr, s] = prob.pair_distances(Jr, s, seed_at[Jr, s])
+        update(rows_f)
         while True:
-            lb_cost = _cost(np.where(exact, dval, lbound), S, prob.w) - _SLACK
-            exact_cost = np.all(exact | ~S[None, :], axis=1)
-            known = feasible & exact_cost
-            best = np.min(_cost(dval[known], S, prob.w)) if known.any() else np.inf
-            need = np.flatnonzero(feasible & ~exact_cost & (lb_cost <= best))
+            # Both bound the least cost from above (ub_cost is a cost where it is exact).
+            bound = float(np.min(ub_cost))
+            need = np.flatnonzero(~exact_cost & (lb_cost <= bound))  # infeasible: inf > bound
             if need.size == 0:
                 break
-            # The most promising first: a good exact cost early prunes the rest.
-            need = need[np.argsort(lb_cost[need], kind="stable")[:_BATCH]]
-            n_eval_pairs += complete(need, S)
+            # Cheap bounds first, for every pair that could still matter: the nearest point of
+            # the segment's centre, then of each of its pieces; then exact, the most promising
+            # candidates first (a good exact cost early prunes the rest).
+            r, s = np.nonzero(~exact[need] & S[None, :])
+            Jr = need[r]
+            level = tier[Jr, s]
+            low = level.min()
+            if low < 2:
+                pick = level == low
+                Jp, sp = Jr[pick], s[pick]
+                lb_t, up_t = (prob.centre_bound if low == 0 else prob.piece_bound)(Jp, sp)
+                lbound[Jp, sp] = np.maximum(lbound[Jp, sp], lb_t)
+                ubound[Jp, sp] = np.minimum(ubound[Jp, sp], up_t)
+                # A segment of one piece gains nothing from its pieces.
+                tier[Jp, sp] = np.where((low == 0) & (prob.seg_pieces[sp] == 1), 2, low + 1)
+                update(np.unique(Jp))
+                continue
+            need = need[np.argsort(ub_cost[need], kind="stable")[:_BATCH]]
+            complete(need, S)
+            update(need)
         cost = np.where(
             feasible & np.all(exact | ~S[None, :], axis=1), _cost(dval, S, prob.w), np.inf
         )
         j = _pick(cost, feasible, angle)
         complete(np.array([j]), valid)
+        n_eval = int(exact.sum())
         return _result(prob, j, d0, dval[j], S, _cost(d0, S, prob.w), cost[j], True, n_feasible,
-                       warnings, n_eval_pairs)  # fmt: skip
+                       warnings, n_eval)  # fmt: skip
 
     # Nothing feasible: the least penetration. Where a certificate proved a candidate
     # infeasible only a lower bound is known; those that could still beat (or tie) the least
@@ -540,14 +803,15 @@ def reorient(
         need = np.flatnonzero(~pen_known & (pen_lb <= best))
         if need.size == 0:
             break
-        n_eval_pairs += complete(need, valid)
+        complete(need, valid)
         pen[need] = _pen(dval[need])
         pen_known[need] = True
     j = _pick(pen, pen_known, angle)
     complete(np.array([j]), valid)
+    n_eval = int(exact.sum())
     warnings.append(_infeasible_warning(config, float(pen[j])))
     return _result(prob, j, d0, dval[j], S, _cost(d0, S, prob.w), _cost(dval[j], S, prob.w),
-                   False, 0, warnings, n_eval_pairs)  # fmt: skip
+                   False, 0, warnings, n_eval)  # fmt: skip
 
 
 def reorient_brute_force(
@@ -562,7 +826,7 @@ def reorient_brute_force(
     of times slower than :func:`reorient`); for tests and benchmarks.
     """
     prob = _Problem(segments, pivot_W, object_points_W, config)
-    d0, S, warnings, stop = _prologue(prob)
+    d0, _, S, warnings, stop = _prologue(prob)
     if stop:
         return _identity_result(prob, d0, warnings)
     dmin = np.empty((prob.N, 16))
