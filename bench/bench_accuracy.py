@@ -116,14 +116,18 @@ def f1(n_match: int, n_found: int, n_true: int) -> float:
     return 2 * n_match / (n_found + n_true)
 
 
-def pelt_breakpoints(t, signal, penalty: float) -> list[float]:
+PELT_PENALTIES = (1.0, 3.0, 10.0, 30.0)
+
+
+def pelt_breakpoints(t, signals, penalty: float) -> list[float]:
+    """Change points by ruptures' PELT (l2 cost) on z-scored signals stacked as columns."""
     import ruptures
 
-    x = np.asarray(signal, dtype=float)
-    x = (x - x.mean()) / (x.std() + 1e-12)
+    x = np.column_stack([np.asarray(s, dtype=float) for s in signals])
+    x = (x - x.mean(axis=0)) / (x.std(axis=0) + 1e-12)
     step = max(1, int(round(len(t) / 2000)))
     algo = ruptures.Pelt(model="l2", min_size=max(2, int(0.3 / (t[1] - t[0]) / step)))
-    bkps = algo.fit(x[::step, None]).predict(pen=penalty)
+    bkps = algo.fit(x[::step]).predict(pen=penalty)
     return [float(t[min(b * step, len(t) - 1)]) for b in bkps[:-1]]
 
 
@@ -203,9 +207,13 @@ def evaluate(rec_path: pathlib.Path, config: Config) -> dict:
     out["unmatched_found"] = len(found) - len(pairs)
     out["unmatched_true"] = len(true_st) - len(pairs)
     try:
-        sr = an.profiles.sweep_rate
-        if sr is not None:
-            out["pelt"] = pelt_breakpoints(an.profiles.t, sr, penalty=10.0)
+        p = an.profiles
+        if p.speed is not None:
+            # the peer gets the same profiles (area, speed, sweep rate), every penalty tried
+            out["pelt"] = {
+                str(pen): pelt_breakpoints(p.t, [p.area, p.speed, p.sweep_rate], pen)
+                for pen in PELT_PENALTIES
+            }
     except ImportError:
         out["pelt"] = None
     return out
@@ -300,26 +308,25 @@ def summarize(rows: list[dict], label: str) -> list[str]:
             else ""
         )
     )
-    # breakpoint F1 at 0.2 s, ours vs PELT
-    ours = [0, 0, 0]
-    pelt = [0, 0, 0]
-    have_pelt = all(r["pelt"] is not None for r in rows)
-    for r in rows:
-        m = match(r["breakpoints_found"], r["breakpoints_true"], 0.2)
-        ours[0] += len(m)
-        ours[1] += len(r["breakpoints_found"])
-        ours[2] += len(r["breakpoints_true"])
-        if have_pelt:
-            mp = match(r["pelt"], r["breakpoints_true"], 0.2)
-            pelt[0] += len(mp)
-            pelt[1] += len(r["pelt"])
-            pelt[2] += len(r["breakpoints_true"])
-    text = f"- breakpoint F1 at 0.2 s: grasptrace {f1(*ours):.2f}"
-    text += (
-        f", ruptures PELT (l2, pen 10, on R(t)) {f1(*pelt):.2f}"
-        if have_pelt
-        else " (ruptures not installed)"
-    )
+
+    # breakpoint F1 at 0.2 s, ours vs PELT at each penalty
+    def bp_f1(key) -> float:
+        counts = [0, 0, 0]
+        for r in rows:
+            found = r["breakpoints_found"] if key is None else r["pelt"][key]
+            counts[0] += len(match(found, r["breakpoints_true"], 0.2))
+            counts[1] += len(found)
+            counts[2] += len(r["breakpoints_true"])
+        return f1(*counts)
+
+    text = f"- breakpoint F1 at 0.2 s: grasptrace {bp_f1(None):.2f}"
+    if rows and all(r["pelt"] is not None for r in rows):
+        text += (
+            "; ruptures PELT (l2 on z-scored area, speed, sweep rate), by penalty: "
+            + ", ".join(f"{pen:g}: {bp_f1(str(pen)):.2f}" for pen in PELT_PENALTIES)
+        )
+    else:
+        text += " (ruptures not installed: no peer)"
     lines.append(text)
     secs = [r["seconds"] for r in rows]
     lines.append(
@@ -378,6 +385,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=100000)
     ap.add_argument("--work", default=None, help="folder for the simulated recordings")
     ap.add_argument("--json", default=None, help="write the raw rows here")
+    ap.add_argument("--simulate-only", action="store_true",
+                    help="only simulate the suite's recordings")  # fmt: skip
     ap.add_argument("--sim-timeout", type=float, default=180.0,
                     help="skip a seed whose simulation takes longer (s)")  # fmt: skip
     args = ap.parse_args(argv)
@@ -419,6 +428,8 @@ def main(argv=None) -> int:
                 except (SimulationError, TimeoutError) as exc:
                     skipped.append(f"{scenario} seed {s}: {type(exc).__name__}: {str(exc)[:120]}")
                     continue
+            if args.simulate_only:
+                continue
             results[group].append(cached_evaluate(path, Config(), "reo"))
             if group == "leaves":
                 no_reo = Config(grasp=GraspConfig(reorient=False))
@@ -426,6 +437,9 @@ def main(argv=None) -> int:
             done += 1
             print(f"[{done}/{total}] {group}: {path.name} ({time.perf_counter() - t_start:.0f} s)",
                   file=sys.stderr)  # fmt: skip
+    if args.simulate_only:
+        print(f"simulated into {work}; skipped: {skipped}")
+        return 0
     lines = [f"Command: `.venv/bin/python bench/bench_accuracy.py --n {args.n}"
              f" --leaf-n {args.leaf_n}"
              f" --paper-n {args.paper_n} --seed {args.seed}`", ""]  # fmt: skip
