@@ -85,9 +85,23 @@ def test_too_few_cycles_in_phase_is_not_repetition():
 def test_short_phase_is_skipped_with_warning():
     t = np.arange(0, 20, 0.01)
     area = 1.0 + 0.3 * np.sin(2 * np.pi * 1.0 * t)
-    rep = detect_repetition(t, area, [(2.0, 8.0)])
+    rep = detect_repetition(t, area, [(2.0, 5.0)])  # 3 s < min_window_s = 4 s
     assert rep.intervals == () and rep.times.size == 0
-    assert any("shorter than" in w for w in rep.warnings)
+    assert any("shorter than the shortest" in w for w in rep.warnings)
+
+
+def test_phase_shorter_than_the_window_uses_a_phase_long_window():
+    # A 6 s screwing phase (shorter than the 9.5 s window) is analysed with a 6 s window.
+    t = np.arange(0, 20, 0.01)
+    inside = (t >= 2.0) & (t <= 8.0)
+    area = 1.0 + np.where(inside, 0.3 * np.sin(2 * np.pi * 1.0 * (t - 2.0)), 0.0)
+    rep = detect_repetition(t, area, [(2.0, 8.0)])
+    assert any("analysed with a 6.0" in w and "s window" in w for w in rep.warnings)
+    assert len(rep.intervals) == 1
+    iv = rep.intervals[0]
+    assert abs(iv.frequency_hz - 1.0) < 0.05
+    assert abs(iv.cycles - 6.0) <= 1.0
+    assert rep.freqs.size == rep.magnitude.shape[0]
 
 
 def test_batching_gives_the_hop_one_spectrogram():

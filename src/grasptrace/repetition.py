@@ -62,6 +62,11 @@ class RepetitionConfig:
     ----------
     window_s : float
         Duration of each short-time transform, s (paper: 19 frames of 0.5 s).
+    min_window_s : float
+        [ours] a manipulation phase shorter than ``window_s`` is analysed with a window as
+        long as the phase, s, down to this duration; shorter phases are not analysed (the
+        paper's window was about as long as its screwing phase, and a screwing phase of a few
+        cycles is often shorter than 9.5 s).
     window : str
         Window function (any name of :func:`scipy.signal.get_window`).
     p_min : float
@@ -95,6 +100,7 @@ class RepetitionConfig:
     """
 
     window_s: float = 9.5
+    min_window_s: float = 4.0
     window: str = "hann"
     p_min: float = 3.0
     ignore_low_bins: int = 2
@@ -278,23 +284,33 @@ def detect_repetition(
         raise RepetitionError(
             f"the window of {cfg.window_s} s holds only {n_win} samples at {fs:.3g} Hz"
         )
-    win = get_window(cfg.window, n_win, fftbins=False)
-    mfft = cfg.zero_padding * n_win
+    mfft = cfg.zero_padding * n_win  # one frequency grid for every window length
     batch = max(1, min(cfg.batch, n))
-    sft = ShortTimeFFT(win, hop=batch, fs=fs, mfft=mfft, scale_to="magnitude")
-    freqs_all = sft.f
+    freqs_all = np.fft.rfftfreq(mfft, dt)
     f_max = min(cfg.max_frequency_hz, 0.5 * fs)
     n_keep = int(np.searchsorted(freqs_all, f_max, side="right")) + 1
     n_keep = min(n_keep, freqs_all.size)
     freqs = freqs_all[:n_keep]
-    f_low = cfg.ignore_low_bins / (n_win * dt)
-    # The band needs a bin above it for the local-maximum test.
-    band = (freqs >= f_low - 1e-12) & (freqs <= f_max) & (np.arange(n_keep) < n_keep - 1)
-    if not band.any():
+    setups: dict[int, tuple] = {}
+
+    def setup(n_w: int) -> tuple:
+        """(transform, detrender, band bins, lowest counted frequency) of a window length."""
+        if n_w not in setups:
+            win = get_window(cfg.window, n_w, fftbins=False)
+            sft = ShortTimeFFT(win, hop=batch, fs=fs, mfft=mfft, scale_to="magnitude")
+            f_low = cfg.ignore_low_bins / (n_w * dt)
+            # The band needs a bin above it for the local-maximum test.
+            band = (freqs >= f_low - 1e-12) & (freqs <= f_max) & (np.arange(n_keep) < n_keep - 1)
+            setups[n_w] = (sft, _detrender(n_w, cfg.detrend), np.flatnonzero(band), f_low)
+        return setups[n_w]
+
+    if not setup(n_win)[2].size:
         raise RepetitionError(
-            f"no frequency bin between {f_low:.3g} Hz (ignored low bins) and {f_max:.3g} Hz"
+            f"no frequency bin between {setup(n_win)[3]:.3g} Hz (ignored low bins) and "
+            f"{f_max:.3g} Hz"
         )
-    detr = _detrender(n_win, cfg.detrend)
+    n_min = int(round(cfg.min_window_s * fs))
+    n_min += 1 - n_min % 2
     pad = n_win + batch  # the last chunk may overrun the end by up to batch - 1 frames
     xp = np.pad(x, pad, mode="reflect")
     # scale_to="magnitude" scales by 1/sum(win): a sinusoid of amplitude a peaks at a/2.
@@ -302,17 +318,26 @@ def detect_repetition(
 
     times, mags, p_t, p_f, p_m = [], [], [], [], []
     intervals: list[RepetitiveInterval] = []
-    k_band = np.flatnonzero(band)
     for ph, (a0, a1) in enumerate(manipulation_intervals):
         i0 = int(np.searchsorted(t, float(a0), side="left"))
         i1 = int(np.searchsorted(t, float(a1), side="right"))
         duration = float(a1) - float(a0)
-        if i1 - i0 < n_win:
+        # [ours] A phase shorter than the window is analysed with a window as long as the
+        # phase (odd length), down to min_window_s; the frequency grid stays the same.
+        n_w = min(n_win, (i1 - i0) - (1 - (i1 - i0) % 2))
+        if n_w < max(n_min, 5):
             warnings.append(
-                f"manipulation phase {ph} ({float(a0):.2f}–{float(a1):.2f} s) is shorter than the "
-                f"{cfg.window_s} s spectrogram window: not analysed for repetition"
+                f"manipulation phase {ph} ({float(a0):.2f}–{float(a1):.2f} s) is shorter than "
+                f"the shortest spectrogram window ({cfg.min_window_s} s): not analysed for "
+                "repetition"
             )
             continue
+        if n_w < n_win:
+            warnings.append(
+                f"manipulation phase {ph} ({float(a0):.2f}–{float(a1):.2f} s) is shorter than the "
+                f"{cfg.window_s} s spectrogram window: analysed with a {n_w * dt:.2f} s window"
+            )
+        sft, detr, k_band, _ = setup(n_w)
         mag = scale * _spectrogram(xp, pad, i0, i1, sft, cfg, n_keep, detr)  # (k, L)
         times.append(t[i0:i1])
         mags.append(mag)
@@ -345,17 +370,17 @@ def detect_repetition(
         runs = _runs(counts)
         if not runs.size:
             continue
-        gap = cfg.merge_gap_windows * n_win
+        gap = cfg.merge_gap_windows * n_w
         keep = np.concatenate(([True], (runs[1:, 0] - runs[:-1, 1] - 1) >= gap))
         ends = np.maximum.reduceat(runs[:, 1], np.flatnonzero(keep))
         runs = np.stack([runs[keep, 0], ends], axis=1)
-        runs = runs[(runs[:, 1] - runs[:, 0] + 1) >= cfg.min_interval_windows * n_win]
+        runs = runs[(runs[:, 1] - runs[:, 0] + 1) >= cfg.min_interval_windows * n_w]
         for r0, r1 in runs:
             sel = counts[r0 : r1 + 1]
             f0 = float(np.median(f_peak[r0 : r1 + 1][sel]))
             s, e = i0 + int(r0), i0 + int(r1)
             if cfg.refine_edges:
-                s, e = _refine_edges(x, fs, i0, i1, s, e, f0, n_win, cfg)
+                s, e = _refine_edges(x, fs, i0, i1, s, e, f0, n_w, cfg)
             start, end = float(t[s]), float(t[e])
             intervals.append(
                 RepetitiveInterval(

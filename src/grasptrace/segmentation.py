@@ -12,7 +12,9 @@ runs* stretches with r > +``run_rate_threshold`` (runs closer than ``run_merge_g
 
 Episodes (rule 1). Peaks of R = A·v with prominence >= ``episode_prominence``·max R, at least
 ``episode_min_separation_s`` apart. R is large when the hand moves *open*, i.e. during approach
-and depart; these peaks are the movements that end a manipulation.
+and depart. They are reported (``Segmentation.episode_indices``); the rules below use the hand's
+travelled path (speed above the noise floor, integrated) to tell approaches, departures and
+transports apart.
 
 Grasp (rule 2). Scanning forward while no object is held, a closing run is a grasp when
 (a) the area at its end is at least ``grasp_area_drop`` below the largest area since the last
@@ -22,18 +24,29 @@ The grasp time is the later of the end of closing (the rate falls back below
 ``edge_rate_fraction`` of the run's peak rate) and the hand's arrival (v <=
 ``arrival_speed_fraction`` of the approach's largest speed, or above the noise floor).
 
-Release (rule 3). While an object is held, the first episode whose onset finds the hand open
-(mean area over ``depart_probe_s`` after the onset >= (1 + ``release_area_rise``) times the area
-held just after the grasp) is the depart; the release is the onset of the last opening run
-before it that lifts the area that high. An episode that starts with the hand still closed is a
-transport. With no depart, the object is released only if the area rises and stays up to the end
-of the recording; otherwise the recording ends with the object held (release None, warning).
+After a release, a closure is a grasp only when it completes an approach: at least
+``approach_open_fraction`` of the path of the movement ending at the grasp precedes the closure
+(the grip closes late in a reach; fingers relaxing as the hand departs close throughout it).
 
-Rule 5. A grasp whose manipulation is shorter than ``min_phase_s`` or, with
-``require_transport``, during which the hand travels less than ``transport_min_travel_m``, is
-not a grasp (fingers relaxing at rest look like one); an
-approach with no grasp is merged into the next pregrasp; a pregrasp shorter than ``min_phase_s``
-merges the two subtasks around it (a regrip).
+Hold and release (rule 3). While an object is held the fingers rest on it: the area closes no
+further (more than ``hold_max_closing`` below the held area means the "grasp" was a pause of
+relaxing fingers). The first opening that lifts the area ``release_area_rise`` above the held
+area (both relative to at least ``area_reference_fraction`` of the preshape peak) is examined:
+the hand travelling more than ``release_max_travel_m`` during it makes it a reach's preshape
+(the closure before it was no grasp); the hand then departing at least ``depart_min_travel_m``
+before the fingers close back (or the fingers staying open to the end) makes it the release,
+at its onset (refined on the area rate smoothed over ``onset_smoothing_s``); otherwise it is a
+regrip within the manipulation (the return of a screwing stroke). No transport is needed: a
+grasp may manipulate in place. A closure with no release is held to the end of the recording
+only when the hand carries it at least ``transport_min_travel_m`` (else: the hand at rest).
+
+Without hand speed (wrist-local keypoints) there are no breakpoints and no subtasks, with a
+warning; ``area_only`` (opt-in) finds them from the area alone.
+
+Rule 5. A manipulation shorter than ``min_manipulation_s`` (default 0: a squeeze held for a
+moment is a grasp) is dropped; with ``require_transport`` (opt-in) so is one without a
+transport; an approach with no grasp is merged into the next pregrasp; a pregrasp shorter than
+``min_phase_s`` merges the two subtasks around it (a regrip).
 
 Grasp frame. The frame of least finger motion in ``grasp_frame_window_s`` after the grasp
 breakpoint (but before the release) [ours]; the finger motion comes from
@@ -105,15 +118,48 @@ class SegmentationConfig:
         [ours] the speed noise floor is this percentile of v, %.
     arrival_window_s : float
         [ours] the hand must stop at most this long after the fingers stop closing, s.
-    depart_probe_s : float
-        [ours] duration after an episode's onset over which the hand's opening is judged, s.
+    onset_smoothing_s : float
+        [ours] the release edge is refined on the area rate smoothed over this shorter
+        window, s (the rate smoothed over ``area_smoothing_s`` rises half a window early).
+    approach_open_fraction : float
+        [ours] after a release, a grasp completes an approach: at least this fraction of the
+        path of the movement that ends at the grasp precedes the closure (the grip closes
+        late in a reach). Fingers relaxing as the hand departs close throughout its movement.
     hold_reference_s : float
         [ours] duration after the grasp over which the held area is measured, s.
-    require_transport : bool
-        [ours] a manipulation must contain a hand movement (a transport).
+    hold_max_closing : float
+        [ours] while an object is held the fingers rest on it and close no further: an area
+        falling more than this fraction below the held area before the release means the
+        "grasp" was a pause of fingers relaxing toward rest, not a hold.
+    area_reference_fraction : float
+        [ours] the release rise (``release_area_rise``) and the closing tolerance
+        (``hold_max_closing``) are fractions of the held area, but of no less than this
+        fraction of the preshape peak area: a tight grasp's fingertip polygon nearly
+        collapses, and sensor noise alone changes a tiny area by 10 %.
+    release_max_travel_m : float
+        [ours] at a release the fingers let go while the hand is at the object (it may start
+        to withdraw): an opening during which the hand travels farther than this is the
+        preshape of a reach, m, and the closure before it was no grasp.
+    depart_min_travel_m : float
+        [ours] after a release the hand departs: it travels at least this far before the
+        fingers close back to the held area, m; an opening without such a departure is a
+        regrip within the manipulation (e.g. the return of a screwing stroke).
     transport_min_travel_m : float
-        [ours] ... of at least this path length, m; the path length counts only the speed in
-        excess of ``arrival_noise_factor`` times the speed noise floor.
+        [ours] a closure held to the end of the recording (no release) is a grasp only when
+        the hand carries it at least this far, m (else it is the hand at rest). The path
+        length counts only the speed in excess of ``arrival_noise_factor`` times the speed
+        noise floor.
+    require_transport : bool
+        [ours] opt-in, default off: every manipulation must contain a transport of at least
+        ``transport_min_travel_m`` (rejects in-place manipulation such as screwing).
+    min_manipulation_s : float
+        [ours] shorter manipulation phases are dropped, s. Default 0: a grasp is already a
+        closure of the fingers with the hand stopped, followed by a release and a departure;
+        a squeeze held for a moment is still a grasp.
+    area_only : bool
+        [ours] opt-in, default off: without hand speed (wrist-local keypoints) find grasps
+        and releases from the fingertip area alone. Off: without speed there are no
+        breakpoints and no subtasks (with a warning).
     """
 
     episode_prominence: float = 0.15
@@ -132,10 +178,17 @@ class SegmentationConfig:
     arrival_noise_factor: float = 2.0
     noise_floor_percentile: float = 10.0
     arrival_window_s: float = 0.5
-    depart_probe_s: float = 0.3
     hold_reference_s: float = 0.3
-    require_transport: bool = True
+    onset_smoothing_s: float = 0.15
+    approach_open_fraction: float = 0.3
+    hold_max_closing: float = 0.25
+    area_reference_fraction: float = 0.5
+    release_max_travel_m: float = 0.15
+    depart_min_travel_m: float = 0.03
     transport_min_travel_m: float = 0.05
+    require_transport: bool = False
+    min_manipulation_s: float = 0.0
+    area_only: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -144,6 +197,9 @@ class SegmentationConfig:
             "grasp_area_drop",
             "edge_rate_fraction",
             "arrival_speed_fraction",
+            "hold_max_closing",
+            "area_reference_fraction",
+            "approach_open_fraction",
         ):
             value = getattr(self, name)
             if not 0.0 < value < 1.0:
@@ -157,13 +213,20 @@ class SegmentationConfig:
             "grasp_frame_window_s",
             "area_smoothing_s",
             "run_rate_threshold",
-            "depart_probe_s",
             "hold_reference_s",
+            "onset_smoothing_s",
+            "release_max_travel_m",
+            "depart_min_travel_m",
             "transport_min_travel_m",
         ):
             value = getattr(self, name)
             if not value > 0.0:
                 raise SegmentationError(f"SegmentationConfig.{name} must be > 0, found {value}")
+        if not self.min_manipulation_s >= 0.0:
+            raise SegmentationError(
+                f"SegmentationConfig.min_manipulation_s must be >= 0, found "
+                f"{self.min_manipulation_s}"
+            )
 
 
 @dataclass(frozen=True)
@@ -260,6 +323,11 @@ class _Signals:
             da = np.gradient(area, dt)
         self.area = np.maximum(a_s, floor)
         self.r = da / self.area  # d(log A)/dt, 1/s
+        wf = savgol_window(rate, cfg.onset_smoothing_s, 2, 0.0)
+        if wf and self.n >= wf:
+            self.r_fine = savgol_filter(area, wf, 2, deriv=1, delta=dt, mode="interp") / self.area
+        else:
+            self.r_fine = np.gradient(area, dt) / self.area
         self.speed = speed
         self.finger_motion = finger_motion
         gap = max(int(round(cfg.run_merge_gap_s / dt)), 1)
@@ -274,6 +342,7 @@ class _Signals:
         self.open_runs = open_
         self.episodes = np.zeros(0, dtype=int)
         self.v_floor = 0.0
+        self.path = np.zeros(self.n)  # travelled path length (speed above the noise), m
         if speed is not None:
             R = self.area * speed
             rmax = float(np.max(R))
@@ -284,6 +353,8 @@ class _Signals:
                 )
             # Speed noise floor: a low percentile of v (the hand is still for part of a task).
             self.v_floor = float(np.percentile(speed, cfg.noise_floor_percentile))
+            excess = np.maximum(speed - cfg.arrival_noise_factor * self.v_floor, 0.0)
+            self.path = np.concatenate(([0.0], np.cumsum(0.5 * (excess[1:] + excess[:-1])) * dt))
 
     def closure_end(self, run: np.ndarray) -> int:
         s, e = int(run[0]), int(run[1])
@@ -301,7 +372,14 @@ class _Signals:
         strong = s + int(np.flatnonzero(seg >= 0.5 * peak)[0])
         before = self.r[: strong + 1] <= self.cfg.edge_rate_fraction * peak
         idx = np.flatnonzero(before)
-        return int(idx[-1]) if idx.size else 0
+        i0 = int(idx[-1]) if idx.size else 0
+        # The rate smoothed over area_smoothing_s rises half a window before the area does:
+        # refine on the rate smoothed over onset_smoothing_s, searching back from the
+        # strong part (noise can only make the edge later, never earlier than i0).
+        r = self.r_fine
+        peak_f = float(r[s : e + 1].max())
+        k = np.flatnonzero(r[i0 : strong + 1] <= self.cfg.edge_rate_fraction * peak_f)
+        return i0 + int(k[-1]) if k.size else i0
 
 
 def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
@@ -345,54 +423,97 @@ def _held_level(sig: _Signals, i_g: int) -> float:
     return float(np.median(sig.area[i_g : i_g + k + 1]))
 
 
-def _find_release(sig: _Signals, i_g: int) -> int | None:
-    """Release frame after grasp ``i_g`` (rule 3), or None when the object stays held.
+def _follow_hold(sig: _Signals, i_g: int, a_peak: float) -> tuple[str, int | None, int]:
+    """Follow the hold that starts at grasp ``i_g`` to its release (rule 3).
 
-    The returned frame may lie less than ``min_phase_s`` after the grasp (the fingers opened
-    at once): the caller then rejects the grasp.
+    ``a_peak`` is the preshape peak area before the grasp, m². The release level and the
+    closing tolerance are fractions of the held area, but of no less than
+    ``area_reference_fraction`` of ``a_peak``: the fingertip polygon of a tight grasp nearly
+    collapses, and sensor noise alone would change it by the spec's 10 %.
+
+    Returns
+    -------
+    verdict : str
+        "release" (a release was found), "held" (held to the end of the recording, with a
+        transport), or the reason the closure is no grasp: "preshape" (the fingers opened
+        during a long hand movement: a reach, so the closure was a pause of the relaxing hand),
+        "drift" (the fingers kept closing after the "grasp": a relaxation, not a hold) or
+        "rest" (closed to the end without a release and without a transport: the hand at
+        rest).
+    i_r : int or None
+        The release frame ("release" only).
+    i_next : int
+        Frame after which the next grasp may be looked for (the end of the release's opening).
     """
     cfg = sig.cfg
+    n = sig.n
     a_hold = _held_level(sig, i_g)
-    level = (1.0 + cfg.release_area_rise) * a_hold
-    i_min = i_g + max(int(round(cfg.min_phase_s / sig.dt)), 1)
-    probe = max(int(round(cfg.depart_probe_s / sig.dt)), 1)
+    a_ref = max(a_hold, cfg.area_reference_fraction * a_peak)
+    level = a_hold + cfg.release_area_rise * a_ref
+    floor = a_hold - cfg.hold_max_closing * a_ref
+    path = sig.path
     runs = sig.open_runs
     runs = runs[runs[:, 1] > i_g]
-    if sig.speed is not None:
-        v = sig.speed
-        for p in sig.episodes[sig.episodes > i_g]:
-            p = int(p)
-            below = np.flatnonzero(v[i_g : p + 1] <= cfg.stop_speed_fraction * v[p])
-            i_on = i_g + int(below[-1]) if below.size else i_g
-            if i_on + probe < i_min:
-                i_on = i_min - probe
-            if sig.area[i_on : i_on + probe + 1].mean() < level:
-                continue  # the hand is still closed: a transport
-            i_lim = i_on + probe
-            cand = runs[runs[:, 0] <= i_lim]
-            for run in cand[::-1]:
-                top = float(sig.area[max(int(run[0]), i_g) : i_lim + 1].max())
-                if top >= level:
-                    return max(sig.opening_onset(run), i_g)
-            # No clean opening run: the last frame still near the held area.
-            near = np.flatnonzero(sig.area[i_g : i_lim + 1] <= 0.5 * (a_hold + level))
-            return i_g + int(near[-1]) if near.size else i_g
-    if sig.speed is None:
-        # Area only: the first opening that lifts the area to the level before the fingers
-        # close again (screwing-like oscillations above the level are taken as a release).
-        closes = sig.close_runs[:, 0]
-        for run in runs:
-            nxt = closes[closes > run[1]]
-            stop = int(nxt[0]) if nxt.size else sig.n - 1
-            if float(sig.area[int(run[0]) : stop + 1].max()) >= level:
-                return max(sig.opening_onset(run), i_g)
-        return None
-    # No depart: released only if the area rises and stays up to the end.
-    for run in runs[::-1]:
-        tail = sig.area[int(run[1]) :]
-        if tail.size and tail.min() >= 0.5 * (a_hold + level) and tail.max() >= level:
-            return max(sig.opening_onset(run), i_g)
-    return None
+    k_free = i_g  # frames up to here are inside the hold (regrips included)
+    for run in runs:
+        s, e = int(run[0]), int(run[1])
+        if e <= k_free:
+            continue
+        lo = max(s, k_free)
+        if float(sig.area[lo : e + 1].max()) < level:
+            continue  # too small an opening: still held
+        i_on = max(sig.opening_onset(run), k_free)
+        if float(sig.area[i_g : i_on + 1].min()) < floor:
+            return "drift", None, i_on
+        if path[e] - path[i_on] > cfg.release_max_travel_m:
+            return "preshape", None, e
+        # Depart: the hand leaves before the fingers close back onto the object (the area
+        # falls below the release level again after the opening's top). Fingers that stay
+        # open to the end of the recording have let go (the recording ends in the depart).
+        i_top = i_on + int(np.argmax(sig.area[i_on : e + 1]))
+        back = np.flatnonzero(sig.area[i_top:] < level)
+        if not back.size:
+            return "release", i_on, e
+        i_back = i_top + int(back[0])
+        if path[i_back] - path[i_on] >= cfg.depart_min_travel_m:
+            return "release", i_on, e
+        k_free = i_back  # a regrip: the fingers closed again where they were (e.g. screwing)
+    if float(sig.area[i_g:].min()) < floor:
+        return "drift", None, n - 1
+    if path[n - 1] - path[i_g] < cfg.transport_min_travel_m:
+        return "rest", None, n - 1
+    return "held", None, n - 1
+
+
+def _ends_an_approach(sig: _Signals, i_from: int, run: np.ndarray, i_g: int) -> bool:
+    """Whether the closure ``run`` (grasp ``i_g``) completes an approach (after a release).
+
+    A grasping hand closes late in its reach, after the maximum aperture, as it slows down
+    onto the object: most of the movement that ends at the grasp happens before the fingers
+    start closing. Fingers relaxing after a release close throughout the departure. The
+    movement starts at the last frame before the closure where the hand was still (speed at
+    most ``arrival_noise_factor`` times the noise floor: the path does not grow); at least
+    ``approach_open_fraction`` of its path must precede the closure.
+    """
+    v = sig.speed
+    c0 = int(run[0])
+    still = np.flatnonzero(v[i_from : c0 + 1] <= sig.cfg.arrival_noise_factor * sig.v_floor)
+    m0 = i_from + int(still[-1]) if still.size else i_from
+    total = sig.path[i_g] - sig.path[m0]
+    if total <= 0.0:
+        return False  # the hand did not move between the release and the closure
+    return bool(sig.path[c0] - sig.path[m0] >= sig.cfg.approach_open_fraction * total)
+
+
+def _release_area_only(sig: _Signals, i_g: int) -> tuple[int | None, int]:
+    """Area-only mode: the first opening that lifts the area to the release level."""
+    a_hold = _held_level(sig, i_g)
+    level = (1.0 + sig.cfg.release_area_rise) * a_hold
+    runs = sig.open_runs
+    for run in runs[runs[:, 1] > i_g]:
+        if float(sig.area[max(int(run[0]), i_g) : int(run[1]) + 1].max()) >= level:
+            return max(sig.opening_onset(run), i_g), int(run[1])
+    return None, sig.n - 1
 
 
 def _grasp_frame(sig: _Signals, i_g: int, i_r: int | None) -> int:
@@ -460,12 +581,29 @@ def segment_arrays(
             "fingertip area alone, without the stop and depart rules"
         )
     sig = _Signals(t, clean["area"], clean["speed"], clean["finger_motion"], config, dt)
+    if clean["speed"] is None and not config.area_only:
+        warnings.append(
+            "no hand speed (wrist-local input): the hand's stops, transports and departures "
+            "are unknown, so no grasp or release breakpoints are found and there are no "
+            "subtasks (SegmentationConfig.area_only finds them from the fingertip area alone)"
+        )
+        return Segmentation(
+            subtasks=(),
+            episode_indices=sig.episodes.astype(int),
+            area_smoothed=sig.area,
+            warnings=tuple(warnings),
+        )
+    if clean["speed"] is None:
+        warnings.append(
+            "no hand speed (wrist-local input): grasps and releases are found from the "
+            "fingertip area alone (area_only), without the stop, departure and transport rules"
+        )
 
     pairs: list[list[int | None]] = []
     i_from = 0  # last release (or start): the pregrasp begins here
     runs = sig.close_runs
     j = 0
-    n_rejected = 0
+    rejected: dict[str, list[float]] = {}
     while j < len(runs):
         run = runs[j]
         j += 1
@@ -474,29 +612,50 @@ def segment_arrays(
         i_g = _grasp_candidate(sig, i_from, run)
         if i_g is None:
             continue
-        i_r = _find_release(sig, i_g)
-        i_end = sig.n - 1 if i_r is None else i_r
-        if (t[i_end] - t[i_g]) < config.min_phase_s and i_r is not None:
-            n_rejected += 1
+        a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
+        if sig.speed is not None and pairs and not _ends_an_approach(sig, i_from, run, i_g):
+            rejected.setdefault("no approach", []).append(float(t[i_g]))
             continue
-        if config.require_transport and sig.speed is not None:
-            excess = sig.speed[i_g : i_end + 1] - config.arrival_noise_factor * sig.v_floor
-            travel = float(np.sum(np.maximum(excess, 0.0))) * dt
-            if travel < config.transport_min_travel_m:
-                n_rejected += 1
-                continue
+        if sig.speed is None:
+            i_r, i_next = _release_area_only(sig, i_g)
+            verdict = "release" if i_r is not None else "held"
+        else:
+            verdict, i_r, i_next = _follow_hold(sig, i_g, a_peak)
+        i_end = sig.n - 1 if i_r is None else i_r
+        if verdict in ("release", "held"):
+            if (t[i_end] - t[i_g]) < config.min_manipulation_s:
+                verdict = "short"
+            elif config.require_transport and sig.speed is not None:
+                if sig.path[i_end] - sig.path[i_g] < config.transport_min_travel_m:
+                    verdict = "no transport"
+        if verdict not in ("release", "held"):
+            rejected.setdefault(verdict, []).append(float(t[i_g]))
+            # Go on after the closure's run; a "preshape" also skips what it opened.
+            if verdict == "preshape":
+                while j < len(runs) and runs[j][1] <= i_next and runs[j][0] < i_next:
+                    j += 1
+            continue
         pairs.append([i_g, i_r])
         if i_r is None:
             break
         i_from = i_r
-        # Continue with the closing runs that end after the release.
-        while j < len(runs) and runs[j][1] <= i_r:
+        # Continue with the closing runs that end after the release's opening.
+        while j < len(runs) and runs[j][1] <= i_next:
             j += 1
 
-    if n_rejected:
+    reasons = {
+        "no approach": "the fingers closed throughout the hand's movement, not at the end of an "
+        "approach (relaxing as the hand departs)",
+        "drift": "the fingers kept closing afterwards (relaxing toward rest, not holding)",
+        "preshape": "the fingers then opened during a long hand movement (a reach's preshape)",
+        "rest": "held to the end without a release or a transport (the hand at rest)",
+        "short": f"the hold lasted less than min_manipulation_s = {config.min_manipulation_s} s",
+        "no transport": "the hand did not carry it (require_transport)",
+    }
+    for why, times in rejected.items():
         warnings.append(
-            f"{n_rejected} finger closure(s) were not taken as grasps: the hand did not move "
-            f"while closed, or the hold lasted less than {config.min_phase_s} s"
+            f"{len(times)} finger closure(s) with the hand stopped were not taken as grasps "
+            f"(at {', '.join(f'{x:.2f}' for x in times)} s): {reasons[why]}"
         )
     # Rule 5: a pregrasp shorter than min_phase_s is a regrip: merge the two subtasks.
     merged: list[list[int | None]] = []
