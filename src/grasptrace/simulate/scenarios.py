@@ -376,10 +376,14 @@ def _paper_stick(rng, cfg) -> _Build:
     model, relaxed, ch = _begin(scene, rng, cfg)
     leaf = "nonvolar.composite.prismatic_pinch"
     L = stick.dims["size"][0]
+    # Bounded search: 10 rounds of 30 draws (an unbounded one took minutes for some seeds).
     for _ in range(10):
-        grasp = synthesize_grasp(
-            leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=30
-        )
+        try:
+            grasp = synthesize_grasp(
+                leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=30
+            )
+        except SimulationError:
+            continue
         T_H_O = invert_transform(grasp.T_W_H) @ s_obj.T_W_O
         low = grasp.extra["low_end"]
         # Stand the stick up in the hole, low end down, choosing the yaw that keeps the
@@ -403,7 +407,10 @@ def _paper_stick(rng, cfg) -> _Build:
         if clear > 0.012:
             break
     else:
-        raise SimulationError("no stick grasp leaves the hand clear of the castle at insertion")
+        raise SimulationError(
+            "no stick grasp found that touches with five fingertips and leaves the hand clear"
+            " of the castle at insertion"
+        )
     t_grasp = ch.reach(
         grasp.T_W_H,
         grasp.open_glove,
