@@ -12,6 +12,7 @@ from grasptrace.contacts import (
     contact_web,
     digit_of,
     digits_touching,
+    tangent_plane_distances,
     touches,
 )
 from grasptrace.errors import GrasptraceError
@@ -220,3 +221,66 @@ def test_to_json_is_strict_and_plain():
     assert all(type(v) is float for v in c["position"] + c["normal"] + [c["distance"]])
     assert c["normal"] == [0.0, 0.0, 1.0]
     assert out["n0"] == 1 and out["n1"] == 1
+
+
+# --------------------------------------------------------------------------- tangent plane
+
+
+def sphere_between_samples(gap: float, step: float):
+    """A fingertip-sized capsule (a sphere: a == b) over the centre of a grid cell of the plane
+    z = 0 sampled every `step`: its nearest sample is offset by step/√2 in the plane."""
+    r = RADII[CAPSULE["index_dist"]]
+    c = np.array([step / 2, step / 2, r + gap])
+    return hand({"index_dist": (c, c + (1e-9, 0.0, 0.0), (0.0, 0.0, -1.0))})
+
+
+def test_point_distance_overestimates_between_samples_and_the_plane_corrects_it():
+    step, gap = 0.0075, 0.0095
+    points = plane_points(half=0.03, step=step)
+    seg = sphere_between_samples(gap, step)
+    r = RADII[CAPSULE["index_dist"]]
+    raw = contact_web(seg, points, tangent_plane=False)
+    # The nearest sample is step/√2 off the foot of the perpendicular: sqrt(h² + step²/2) − r.
+    expected_raw = np.hypot(r + gap, step / np.sqrt(2)) - r
+    assert expected_raw > 0.01  # the sampling alone would push it past the tolerance
+    assert not touches(raw, "index_dist")
+    web = contact_web(seg, points)
+    assert touches(web, "index_dist")
+    assert web.contact("index_dist").distance == pytest.approx(gap, abs=1e-9)
+    np.testing.assert_allclose(
+        tangent_plane_distances(seg, points, np.array([-1] * 16), np.full(16, np.inf)),
+        np.full(16, np.inf),
+    )
+
+
+def test_tangent_plane_is_not_used_past_an_edge():
+    # Half plane x <= 0 (a box top ending at an edge): a capsule beyond the edge must keep
+    # its point distance, although the top face's plane lies right below it.
+    step = 0.005
+    full = plane_points(half=0.03, step=step)
+    keep = full.points[:, 0] <= 1e-12
+    half_plane = OrientedPoints(full.points[keep], full.normals[keep], step)
+    r = RADII[CAPSULE["index_dist"]]
+    c = np.array([0.012, 0.0, r + 0.004])
+    seg = hand({"index_dist": (c, c + (1e-9, 0.0, 0.0), (0.0, 0.0, -1.0))})
+    web = contact_web(seg, half_plane, tolerance=0.02)
+    assert web.contact("index_dist").distance == pytest.approx(
+        np.hypot(0.012, r + 0.004) - r, abs=1e-6
+    )
+
+
+def test_tangent_plane_never_reports_penetration_nor_a_larger_distance():
+    step = 0.0075
+    points = plane_points(half=0.03, step=step)
+    for gap in (0.0005, 0.003, 0.02):
+        seg = sphere_between_samples(gap, step)
+        d_raw = contact_web(seg, points, tolerance=0.05, tangent_plane=False)
+        d_new = contact_web(seg, points, tolerance=0.05)
+        a = d_raw.contact("index_dist").distance
+        b = d_new.contact("index_dist").distance
+        assert max(a - step / 2, 0.0) - 1e-12 <= b <= a + 1e-12
+    # Inside the object the point estimate (penetration depth) is kept.
+    r = RADII[CAPSULE["index_dist"]]
+    c = np.array([0.0, 0.0, r - 0.002])
+    seg = hand({"index_dist": (c, c + (1e-9, 0.0, 0.0), (0.0, 0.0, -1.0))})
+    assert contact_web(seg, points).contact("index_dist").distance == pytest.approx(-0.002)

@@ -5,6 +5,17 @@ tolerance of the object contributes one *effective contact* [paper, lit]: the ob
 nearest that segment, the object's outward normal there, the surface distance and the point of
 the segment surface nearest that object point (hand-model.md). N0 counts the digits touching
 (the thumb is a digit, the palm is not), N1 the non-palm segments touching.
+
+Surface distance from oriented points [ours]. The distance from a segment to its nearest
+object *point* overestimates the distance to the object's *surface* whenever the foot of the
+segment's perpendicular falls between sample points: by up to ``sqrt(h² + t²) − h`` for a
+height h and an in-plane offset t of up to about spacing/√2 (0.8 mm at h = 18 mm, spacing
+7.5 mm), which decides segments grazing the 1-cm tolerance. By default the distance is
+therefore measured to the tangent plane of that nearest point (its position and normal:
+``(c − p)·n − r`` with c the bone's or palm's point nearest p), trusted only within
+``spacing / 2`` below the point distance and never below 0 (penetration depths stay the point
+estimates). For a convex surface of radius R the plane lies outside it, so the estimate errs
+low by at most t²/(2R) (≈ 0.6 mm at R = 11 mm).
 """
 
 from __future__ import annotations
@@ -15,7 +26,7 @@ import numpy as np
 
 from grasptrace.errors import GrasptraceError
 from grasptrace.hand import SEGMENT_NAMES, HandSegments
-from grasptrace.proximity import nearest_contacts
+from grasptrace.proximity import nearest_contacts, point_segment_closest, point_triangle_closest
 from grasptrace.surface import OrientedPoints
 
 __all__ = [
@@ -27,6 +38,7 @@ __all__ = [
     "contact_web",
     "digit_of",
     "digits_touching",
+    "tangent_plane_distances",
     "touches",
 ]
 
@@ -164,10 +176,68 @@ class ContactWeb:
         }
 
 
+def tangent_plane_distances(
+    segments: HandSegments,
+    object_points: OrientedPoints,
+    point_index: np.ndarray,
+    point_distance: np.ndarray,
+) -> np.ndarray:
+    """Surface distances of the 16 segments measured to their nearest point's tangent plane.
+
+    Parameters
+    ----------
+    segments : HandSegments
+        One frame (n == 1).
+    object_points : OrientedPoints
+        With unit outward normals and the sampling ``spacing`` (m).
+    point_index : (16,) int
+        Index of each segment's nearest object point (-1 for an invalid segment).
+    point_distance : (16,) float
+        Each segment's surface distance to that point, m (+inf for an invalid segment).
+
+    Returns
+    -------
+    (16,) float
+        ``clip((c − p)·n − r, max(d − spacing/2, 0), d)`` where d > 0 and the foot of c on
+        the plane lies within spacing/√2 of p, with c the bone's (the palm quadrilateral's)
+        point nearest p, r the radius (half thickness); d itself elsewhere (d <= 0, an
+        invalid segment, or c beside the point's cell, e.g. past an edge). Metres.
+    """
+    d = np.asarray(point_distance, dtype=float)
+    idx = np.asarray(point_index, dtype=int)
+    ok = np.isfinite(d) & (idx >= 0) & (d > 0)
+    if not ok.any():
+        return d.copy()
+    j = np.where(ok, idx, 0)
+    p = np.asarray(object_points.points, dtype=float)[j]
+    n = np.asarray(object_points.normals, dtype=float)[j]
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    a = np.nan_to_num(np.asarray(segments.a, dtype=float)[0])
+    b = np.nan_to_num(np.asarray(segments.b, dtype=float)[0])
+    c = np.empty((16, 3))
+    c[1:] = point_segment_closest(p[1:], a, b)
+    palm = np.nan_to_num(np.asarray(segments.palm, dtype=float)[0])
+    c0a, d0a = point_triangle_closest(p[0], palm[0], palm[1], palm[2])
+    c0b, d0b = point_triangle_closest(p[0], palm[0], palm[2], palm[3])
+    c[0] = c0a if d0a <= d0b else c0b
+    thickness = np.concatenate([[segments.palm_half_thickness], np.asarray(segments.radius)])
+    off = c - p
+    height = np.einsum("ij,ij->i", off, n)
+    across = np.linalg.norm(off - height[:, None] * n, axis=1)
+    spacing = float(object_points.spacing)
+    # The plane stands for the surface only around its point: beyond half the diagonal of a
+    # sampling cell the foot of the perpendicular lies past the next sample (or past an edge).
+    local = across <= spacing / np.sqrt(2.0)
+    low = np.maximum(d - 0.5 * spacing, 0.0)
+    return np.where(ok & local, np.clip(height - thickness, low, d), d)
+
+
 def contact_web(
     segments: HandSegments,
     object_points: OrientedPoints,
     tolerance: float = DEFAULT_CONTACT_TOLERANCE,
+    *,
+    tangent_plane: bool = True,
 ) -> ContactWeb:
     """Build the contact web of one hand pose against one object.
 
@@ -179,6 +249,9 @@ def contact_web(
         The object's oriented surface points (m) with unit outward normals.
     tolerance : float, optional
         A segment touches when its surface distance is at most this, m (default 0.01).
+    tangent_plane : bool, optional
+        Measure positive distances to the nearest point's tangent plane
+        (:func:`tangent_plane_distances`) rather than to the point itself [ours]; default True.
 
     Returns
     -------
@@ -213,6 +286,8 @@ def contact_web(
 
     near = nearest_contacts(segments, points)
     distance = np.asarray(near.distance, dtype=float)
+    if tangent_plane:
+        distance = tangent_plane_distances(segments, object_points, near.point_index, distance)
     valid = np.asarray(segments.valid, dtype=bool).reshape(-1)
     # +inf marks invalid segments (missing keypoints): they never touch.
     touching = np.isfinite(distance) & (distance <= tolerance) & valid
