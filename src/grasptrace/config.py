@@ -69,11 +69,15 @@ class GraspConfig:
         Run the re-orientation search (False measures what it buys).
     near_object_distance : float
         A grasp frame whose hand is farther than this from every object gives grasp "none", m.
+    average_s : float
+        Pass 2 uses the hand averaged over ± this around the grasp frame, s [ours: the hand is
+        still there and glove noise is per sample; 0 uses the single frame].
     """
 
     contact_tolerance: float = 0.01
     reorient: bool = True
     near_object_distance: float = 0.05
+    average_s: float = 0.1
 
 
 @dataclass(frozen=True)

@@ -239,7 +239,8 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
     k = st.grasp_frame_index
     grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
     obj_W = _world_points(model, T_before)
-    seg_k = track.segments_at(k)
+    half = int(round(config.grasp.average_s * track.n / max(track.t[-1] - track.t[0], 1e-9)))
+    seg_k, pivot = track.averaged_at(k, half)
     d = segment_surface_distances(seg_k, obj_W.points)[0]
     nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
     if nearest > config.grasp.near_object_distance:
@@ -251,7 +252,7 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
     T_corr = np.eye(4)
     reo = None
     if config.grasp.reorient:
-        reo = reorient(seg_k, track.pivot_W[k], obj_W.points, config.search)
+        reo = reorient(seg_k, pivot, obj_W.points, config.search)
         T_corr = reo.T_W_correction
         sw += list(reo.warnings)
     seg_c = seg_k.transformed(T_corr)
@@ -269,7 +270,7 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
             "penetration_after": float(reo.penetration_after),
             "feasible": bool(reo.feasible),
             "n_feasible": int(reo.n_feasible),
-            "pivot_W": [float(x) for x in track.pivot_W[k]],
+            "pivot_W": [float(x) for x in pivot],
             "T_world_correction": [[float(v) for v in row] for row in T_corr],
         }
     return grasp, T_corr, web

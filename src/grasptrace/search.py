@@ -102,7 +102,10 @@ class SearchConfig:
         [ours: the paper says "no interpenetration"].
     cost_radius : float
         Segments whose surface distance in the measured pose is at most this enter the cost, m
-        [ours: 2 cm].
+        [ours: 1 cm, the paper's contact tolerance. analysis.md says 2 cm, but segments 1-2 cm
+        off are digits held clear of the object, and pulling them in made false contacts: on
+        simulated leaf grasps with 3-12° tracker bias, leaf accuracy 51 % at 2 cm vs 59 % at
+        1 cm (tuning seeds 1-5)].
     weights : tuple of 16 float, optional
         Per-segment cost weights in SEGMENT_NAMES order; None means hand.SEGMENT_WEIGHTS.
     chunk_elements : int
@@ -113,7 +116,7 @@ class SearchConfig:
     step_deg: float = 1.15
     max_deg: float = 60.0
     max_penetration: float = 0.001
-    cost_radius: float = 0.02
+    cost_radius: float = 0.01
     weights: tuple[float, ...] | None = None
     chunk_elements: int = 1_000_000
 

@@ -105,6 +105,46 @@ class HandTrack:
             seg = segments_from_keypoints(self.keypoints_W[idx], self.T_W_Hs[idx], self.model)
         return _mask_segments(seg, valid)
 
+    def averaged_at(self, k: int, half_window: int) -> tuple[HandSegments, np.ndarray]:
+        """The hand at frame k averaged over the valid frames k ± half_window.
+
+        At a grasp the hand is still while the glove's noise is independent from sample to
+        sample, so averaging a few frames gives a better hand for Pass 2 [ours]. Glove angles
+        (or keypoints) and positions are averaged arithmetically, rotations by their chordal
+        mean (the rotation nearest the summed matrices).
+
+        Parameters
+        ----------
+        k : int
+            The frame.
+        half_window : int
+            Frames on each side (0: frame k alone).
+
+        Returns
+        -------
+        segments : HandSegments, n == 1, world frame
+        pivot_W : (3,) float
+        """
+        lo, hi = max(0, k - half_window), min(self.n, k + half_window + 1)
+        idx = np.arange(lo, hi)
+        idx = idx[self.frame_valid[idx]]
+        if half_window <= 0 or idx.size < 2:
+            return self.segments_at(k), self.pivot_W[k]
+        U, _, Vt = np.linalg.svd(self.T_W_Hs[idx, :3, :3].sum(axis=0))
+        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = self.T_W_Hs[idx, :3, 3].mean(axis=0)
+        pivot = self.pivot_W[idx].mean(axis=0)
+        if self.glove_rad is not None:
+            glove = self.glove_rad[idx].mean(axis=0)[None]
+            _, seg = segments_from_glove(glove, T[None], self.model)
+        else:
+            with np.errstate(invalid="ignore"):
+                kp = np.nanmean(self.keypoints_W[idx], axis=0)[None]
+            seg = segments_from_keypoints(kp, T[None], self.model)
+        return seg, pivot
+
     @functools.cached_property
     def segments(self) -> HandSegments:
         """All frames' segments (convenient for short recordings; see :meth:`segments_at`)."""
