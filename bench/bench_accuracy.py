@@ -385,6 +385,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=100000)
     ap.add_argument("--work", default=None, help="folder for the simulated recordings")
     ap.add_argument("--json", default=None, help="write the raw rows here")
+    ap.add_argument("--tag", default="", help="cache tag (separate caches per code version)")
     ap.add_argument("--simulate-only", action="store_true",
                     help="only simulate the suite's recordings")  # fmt: skip
     ap.add_argument("--sim-timeout", type=float, default=180.0,
@@ -430,10 +431,10 @@ def main(argv=None) -> int:
                     continue
             if args.simulate_only:
                 continue
-            results[group].append(cached_evaluate(path, Config(), "reo"))
+            results[group].append(cached_evaluate(path, Config(), args.tag + "reo"))
             if group == "leaves":
                 no_reo = Config(grasp=GraspConfig(reorient=False))
-                results_noreo.append(cached_evaluate(path, no_reo, "noreo"))
+                results_noreo.append(cached_evaluate(path, no_reo, args.tag + "noreo"))
             done += 1
             print(f"[{done}/{total}] {group}: {path.name} ({time.perf_counter() - t_start:.0f} s)",
                   file=sys.stderr)  # fmt: skip
