@@ -575,11 +575,6 @@ def segment_arrays(
             )
         clean[name] = x
     warnings: list[str] = []
-    if clean["speed"] is None:
-        warnings.append(
-            "no hand speed (wrist-local input): grasps and releases are found from the "
-            "fingertip area alone, without the stop and depart rules"
-        )
     sig = _Signals(t, clean["area"], clean["speed"], clean["finger_motion"], config, dt)
     if clean["speed"] is None and not config.area_only:
         warnings.append(
