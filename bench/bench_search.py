@@ -50,7 +50,7 @@ def scene():
 
 
 def _status_kb(key):
-    """A VmXXX field of /proc/self/status in kB (None where unavailable)."""
+    """A Vm* field (VmRSS, VmHWM, ...) of /proc/self/status in kB (None where unavailable)."""
     try:
         with open("/proc/self/status") as f:
             for line in f:
