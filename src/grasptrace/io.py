@@ -655,6 +655,18 @@ def _refuse_constant(name: str):
     raise ValueError(f"{name} is not a JSON number (strict JSON)")
 
 
+def _table_array(meta: dict, name: str, m: _Meta):
+    """Yield (key, table) for each entry of an array of tables ``[[name]]``, checked."""
+    entries = meta[name]
+    if not isinstance(entries, list):
+        raise m.err(name, f"expected an array of tables [[{name}]]")
+    for i, spec in enumerate(entries):
+        key = f"{name}[{i}]"
+        if not isinstance(spec, dict):
+            raise m.err(key, "expected a table")
+        yield key, spec
+
+
 def load_recording(
     path: pathlib.Path | str,
     *,
@@ -842,14 +854,8 @@ def load_recording(
 
     range_images: list[RangeImage] = []
     if "range" in meta:
-        entries = meta["range"]
-        if not isinstance(entries, list):
-            raise m.err("range", "expected an array of tables [[range]]")
         roles_seen = set()
-        for i, spec in enumerate(entries):
-            key = f"range[{i}]"
-            if not isinstance(spec, dict):
-                raise m.err(key, "expected a table")
+        for key, spec in _table_array(meta, "range", m):
             role = m.choice(spec, "role", key + ".", ("before", "after"))
             if role in roles_seen:
                 raise m.err(key + ".role", f"a second range image with role {role!r}")
@@ -881,14 +887,8 @@ def load_recording(
 
     objects: list[ObjectInfo] = []
     if "objects" in meta:
-        entries = meta["objects"]
-        if not isinstance(entries, list):
-            raise m.err("objects", "expected an array of tables [[objects]]")
         names = set()
-        for i, spec in enumerate(entries):
-            key = f"objects[{i}]"
-            if not isinstance(spec, dict):
-                raise m.err(key, "expected a table")
+        for key, spec in _table_array(meta, "objects", m):
             name = m.get(spec, "name", key + ".", (str,))
             if not name or name in names:
                 raise m.err(key + ".name", f"object names must be unique and non-empty: {name!r}")
