@@ -140,8 +140,10 @@ class HandTrack:
             glove = self.glove_rad[idx].mean(axis=0)[None]
             _, seg = segments_from_glove(glove, T[None], self.model)
         else:
-            with np.errstate(invalid="ignore"):
-                kp = np.nanmean(self.keypoints_W[idx], axis=0)[None]
+            kp_win = self.keypoints_W[idx]
+            seen = np.isfinite(kp_win).sum(axis=0)
+            # mean over the frames where each keypoint was seen; never seen stays missing
+            kp = np.where(seen > 0, np.nansum(kp_win, axis=0) / np.maximum(seen, 1), np.nan)[None]
             seg = segments_from_keypoints(kp, T[None], self.model)
         return seg, pivot
 
