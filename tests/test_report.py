@@ -273,3 +273,21 @@ def test_cli_report_and_index(tmp_path, capsys):
 def test_index_of_nothing_is_an_error(tmp_path):
     with pytest.raises(ReportError, match="no folder under it holds a task.json"):
         write_index(tmp_path)
+
+
+def test_long_recording_display_spectrogram_is_decimated():
+    """Over 30,000 frames the display spectrogram runs at a reduced rate, says so, and still
+    shows the signal's frequency."""
+    import numpy as np
+
+    from grasptrace.report import DISPLAY_MAX_FRAMES, _spectrogram
+
+    t = np.arange(0, 400, 0.01)  # 40,000 frames at 100 Hz
+    assert t.size > DISPLAY_MAX_FRAMES
+    area = 0.005 + 0.001 * np.sin(2 * np.pi * 0.8 * t)
+    notes: list[str] = []
+    spec = _spectrogram(t, area, {"subtasks": [], "parameters": {}}, None, notes)
+    assert spec is not None and any("block means of 8 frames" in n for n in notes)
+    assert spec.times.size < t.size / 4
+    k = np.argmax(spec.magnitude[:, spec.magnitude.shape[1] // 2])
+    assert abs(spec.freqs[k] - 0.8) < 0.05

@@ -424,6 +424,9 @@ def _resolve_recording(task: dict, out_dir: pathlib.Path) -> pathlib.Path | None
     return None
 
 
+DISPLAY_MAX_FRAMES = 30_000  # [ours] longer timelines get a decimated display spectrogram
+
+
 def _spectrogram(t, area, task, analysis, notes: list[str]) -> Spectrogram | None:
     """The display spectrogram over the whole timeline, with the phases' peaks and intervals."""
     from grasptrace.repetition import RepetitionConfig, detect_repetition
@@ -448,7 +451,21 @@ def _spectrogram(t, area, task, analysis, notes: list[str]) -> Spectrogram | Non
         )
         return None
     try:
-        full = detect_repetition(t, area, [(t[0], t[-1])], cfg)
+        td, ad = t, area
+        rate = (t.size - 1) / (t[-1] - t[0])
+        factor = int(rate // (4.0 * cfg.max_frequency_hz))
+        if t.size > DISPLAY_MAX_FRAMES and factor > 1:
+            # [ours] a long recording's display spectrogram at a reduced rate (block means,
+            # still 4x the highest frequency analysed): hop-1 transforms at the full rate
+            # would take minutes. The peaks and intervals shown are the analysis' own.
+            m = (t.size // factor) * factor
+            td = t[:m].reshape(-1, factor).mean(axis=1)
+            ad = area[:m].reshape(-1, factor).mean(axis=1)
+            notes.append(
+                f"the spectrogram is displayed at {rate / factor:.1f} Hz (block means of"
+                f" {factor} frames) to keep the report fast; the analysis used {rate:.1f} Hz"
+            )
+        full = detect_repetition(td, ad, [(td[0], td[-1])], cfg)
         if analysis is not None and analysis.repetition is not None:
             rep = analysis.repetition
         else:
