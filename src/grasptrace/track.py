@@ -25,6 +25,8 @@ from grasptrace.transforms import apply_transform
 
 __all__ = ["HandTrack", "hand_track"]
 
+_FK_CHUNK = 65_536  # frames per forward-kinematics batch (memory only; results identical)
+
 
 @dataclass(frozen=True)
 class HandTrack:
@@ -173,9 +175,14 @@ def hand_track(recording: Recording, *, prefer: str = "glove") -> HandTrack:
     )
     if use_glove:
         valid = recording.frame_valid.copy()
-        kp = apply_transform(
-            recording.T_W_Hs, glove_to_keypoints_H(np.nan_to_num(recording.glove_rad), model)
-        )
+        # In chunks of frames: the kinematics' temporaries of a two-hour recording would
+        # otherwise take more memory than the recording itself.
+        n = recording.n
+        kp = np.empty((n, 21, 3))
+        for s in range(0, n, _FK_CHUNK):
+            e = min(n, s + _FK_CHUNK)
+            glove = np.nan_to_num(recording.glove_rad[s:e])
+            kp[s:e] = apply_transform(recording.T_W_Hs[s:e], glove_to_keypoints_H(glove, model))
         kp[~valid] = np.nan
         kv = np.repeat(valid[:, None], 21, axis=1)
         pivot = recording.T_W_Rs[:, :3, 3].copy()
