@@ -385,6 +385,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=100000)
     ap.add_argument("--work", default=None, help="folder for the simulated recordings")
     ap.add_argument("--json", default=None, help="write the raw rows here")
+    ap.add_argument("--screw-n", type=int, default=10, help="screw tasks at 0.3-1.5 Hz")
     ap.add_argument("--tag", default="", help="cache tag (separate caches per code version)")
     ap.add_argument("--simulate-only", action="store_true",
                     help="only simulate the suite's recordings")  # fmt: skip
@@ -395,6 +396,7 @@ def main(argv=None) -> int:
     work = pathlib.Path(args.work or tempfile.mkdtemp(prefix="grasptrace-acc-"))
     mixed = ["paper-cylinder", "paper-stick", "paper-screw", "ntask"]
     leaves = [s for s in SCENARIOS if s.startswith("grasp-")]
+    ap_screw = args.screw_n
     plan: dict[str, list[tuple[str, int]]] = {"mixed": [], "paper-cylinder": [],
                                               "paper-stick": [], "leaves": []}  # fmt: skip
     seed = args.seed
@@ -411,6 +413,10 @@ def main(argv=None) -> int:
         for _ in range(args.leaf_n):
             plan["leaves"].append((leaf, seed))
             seed += 1
+    plan["screw"] = []
+    for _ in range(ap_screw):
+        plan["screw"].append(("paper-screw", seed))
+        seed += 1
     results: dict[str, list[dict]] = {}
     results_noreo: list[dict] = []
     t_start = time.perf_counter()
@@ -422,7 +428,10 @@ def main(argv=None) -> int:
         for scenario, s in items:
             path = work / f"{scenario}-{s}"
             if not (path / "recording.toml").exists():
-                overrides = {"bias_deg": (3.0, 12.0)} if group == "leaves" else {}
+                overrides = {
+                    "leaves": {"bias_deg": (3.0, 12.0)},
+                    "screw": {"screw_hz": (0.3, 1.5)},
+                }.get(group, {})
                 try:
                     with time_limit(args.sim_timeout):
                         simulate(scenario, path, seed=s, **overrides)
@@ -447,6 +456,8 @@ def main(argv=None) -> int:
     lines += summarize(results["mixed"], f"Mixed suite ({len(results['mixed'])} recordings)")
     lines += summarize(results["paper-cylinder"], "Paper 1-task #1: cylinder")
     lines += summarize(results["paper-stick"], "Paper 1-task #2: stick")
+    if results.get("screw"):
+        lines += summarize(results["screw"], "Screw tasks, twist strokes at 0.3–1.5 Hz")
     lines += summarize(results["leaves"], "Leaf suite, tracker bias 3–12°, with re-orientation")
     lines += confusion(results["leaves"])
     lines += summarize(results_noreo, "Leaf suite, without re-orientation")

@@ -66,6 +66,7 @@ class SimulationConfig:
     depth_dropout: Range = (0.0, 0.01)
     camera_distance_m: Range = (0.9, 1.1)
     camera_elevation_deg: Range = (55.0, 70.0)
+    screw_hz: Range = (0.5, 1.0)  # twist strokes per second of the screw task
     speed: float = 1.0  # > 1 makes every movement faster (shorter recordings)
     tremor: float = 1.0  # scale of the physiological tremor and sway
 
@@ -483,7 +484,7 @@ def _paper_screw(rng, cfg) -> _Build:
         rng.uniform(1.1, 1.6) / cfg.speed,
         close_lag=rng.uniform(0.2, 0.3) / cfg.speed,
     )
-    freq = rng.uniform(0.5, 1.0) * cfg.speed
+    freq = _draw(cfg.screw_hz, rng) * cfg.speed
     n_cycles = int(rng.integers(6, 10))
     period = 1.0 / freq
     dt = 1.0 / cfg.fine_rate_hz
