@@ -363,17 +363,11 @@ def _read_glove(root, meta, m: _Meta):
         values = np.deg2rad(values)
     elif units == "deg":
         values = np.deg2rad(values)
-    limit = np.deg2rad(400.0)
-    bad = np.abs(np.nan_to_num(values)) > limit
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise RecordingError(
-            f"joint angle {np.rad2deg(values[r, c]):.1f}° is beyond ±400°: wrong units"
-            f" (declared {units!r})?",
-            file=rel,
-            row=int(r) + 2,
-            key=cols[c],
-        )
+    _refuse_beyond(
+        values, np.deg2rad(400.0), rel, cols,
+        lambda v: f"joint angle {np.rad2deg(v):.1f}° is beyond ±400°: wrong units"
+        f" (declared {units!r})?",
+    )  # fmt: skip
     return rel, table[:, 0], values, sensors
 
 
@@ -396,15 +390,10 @@ def _read_tracker(root, meta, m: _Meta):
     ok = np.all(np.isfinite(table[:, 1:]), axis=1)
     if orient == "azimuth-elevation-roll":
         ang = table[:, 4:7]
-        bad = np.abs(np.nan_to_num(ang)) > 720
-        if bad.any():
-            r, c = np.argwhere(bad)[0]
-            raise RecordingError(
-                f"angle {float(ang[r, c])!r} is beyond ±720°: orientations are degrees",
-                file=rel,
-                row=int(r) + 2,
-                key=cols[4 + c],
-            )
+        _refuse_beyond(
+            ang, 720.0, rel, cols[4:7],
+            lambda v: f"angle {v!r} is beyond ±720°: orientations are degrees",
+        )  # fmt: skip
         quat_xyzw = np.full((len(table), 4), np.nan)
         if ok.any():
             quat_xyzw[ok] = Rotation.from_euler("ZYX", ang[ok], degrees=True).as_quat()
@@ -441,16 +430,22 @@ def _read_keypoints(root, meta, m: _Meta):
 
 def _check_positions(pos: np.ndarray, rel: str, cols, units: str) -> None:
     """Refuse positions (k, c) farther than MAX_POSITION_M from the origin (wrong units)."""
-    bad = np.abs(np.nan_to_num(pos)) > MAX_POSITION_M
+    _refuse_beyond(
+        pos, MAX_POSITION_M, rel, cols,
+        lambda v: f"position {v:.4g} m is beyond ±{MAX_POSITION_M:g} m: wrong units"
+        f" (declared {units!r})?",
+    )  # fmt: skip
+
+
+def _refuse_beyond(values: np.ndarray, limit: float, rel: str, cols, message) -> None:
+    """Raise for the first value (k, c) with |v| > limit (NaN ignored), naming line and column.
+
+    ``message(v)`` words the error for the offending value ``v``; ``cols[c]`` names column c.
+    """
+    bad = np.abs(np.nan_to_num(values)) > limit
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise RecordingError(
-            f"position {float(pos[r, c]):.4g} m is beyond ±{MAX_POSITION_M:g} m: wrong units"
-            f" (declared {units!r})?",
-            file=rel,
-            row=int(r) + 2,
-            key=cols[c],
-        )
+        raise RecordingError(message(float(values[r, c])), file=rel, row=int(r) + 2, key=cols[c])
 
 
 def _interp_columns(t_new: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
