@@ -8,11 +8,13 @@ from scipy.spatial.transform import Rotation
 
 from grasptrace.elevation import (
     GridMismatchError,
+    Region,
     TableNotFoundError,
     difference_regions,
     elevation_map,
     fit_table_plane,
     largest_region,
+    vanished_points,
 )
 from grasptrace.errors import GrasptraceError
 
@@ -121,6 +123,8 @@ def test_difference_finds_taken_and_put_regions():
         taken.bbox_P, [[old[0] - 0.03, old[1] - 0.02], [old[0] + 0.03, old[1] + 0.02]], atol=0.004
     )
     np.testing.assert_allclose(taken.top_centroid_W(plane.T_W_P)[2], h, atol=0.001)
+    assert taken.top_height == pytest.approx(h, abs=0.001)
+    assert taken.volume == pytest.approx(size[0] * size[1] * h, rel=0.15)
 
 
 def test_difference_of_maps_with_different_extents_uses_the_overlap():
@@ -159,6 +163,52 @@ def test_small_changes_are_dropped():
     m_a = elevation_map(table, plane, bounds=bounds)
     assert difference_regions(m_b, m_a, min_cells=20) == ()
     assert len(difference_regions(m_b, m_a, min_cells=4)) == 1
+
+
+def test_thin_tall_change_is_kept_by_its_volume():
+    # A key standing upright covers a single row of cells: too few for min_cells, but the
+    # volume it takes away is far above noise.
+    rng = np.random.default_rng(9)
+    table = _table(rng, noise=0.0)
+    key = _box_top((0.0, 0.0015), (0.03, 0.002), 0.055, step=0.001)  # one row of 3 mm cells
+    plane = fit_table_plane(table, rng=0)
+    bounds = (-0.3, -0.2, 0.3, 0.2)
+    m_b = elevation_map(np.vstack([table, key]), plane, bounds=bounds)
+    m_a = elevation_map(table, plane, bounds=bounds)
+    assert difference_regions(m_b, m_a, min_cells=20) == ()
+    (region,) = difference_regions(m_b, m_a, min_cells=20, min_volume=2e-6)
+    assert region.kind == "taken" and 4 <= region.n_cells < 20
+    assert region.top_height == pytest.approx(0.055, abs=0.001)
+    assert region.volume > 2e-6
+    # a speck of the same cells but 6 mm high stays noise
+    speck = _box_top((0.0, 0.0015), (0.03, 0.002), 0.006, step=0.001)
+    m_s = elevation_map(np.vstack([table, speck]), plane, bounds=bounds)
+    assert difference_regions(m_s, m_a, min_cells=20, min_volume=2e-6) == ()
+
+
+def test_vanished_points_are_those_of_the_moved_object():
+    rng = np.random.default_rng(10)
+    table = _table(rng, noise=0.0)
+    holder = _box_top((0.05, 0.0), (0.04, 0.04), 0.02)  # stays
+    key = _box_top((0.05, 0.0), (0.02, 0.02), 0.05)  # taken from the holder
+    plane = fit_table_plane(table, rng=0)
+    bounds = (-0.3, -0.2, 0.3, 0.2)
+    before = np.vstack([table, holder, key])
+    m_a = elevation_map(np.vstack([table, holder]), plane, bounds=bounds)
+    gone = vanished_points(before, m_a, threshold=0.005)
+    n_t, n_h = len(table), len(holder)
+    assert not gone[: n_t + n_h].any()
+    assert gone[n_t + n_h :].all()
+    region = difference_regions(elevation_map(before, plane, bounds=bounds), m_a)[0]
+    np.testing.assert_array_equal(vanished_points(before, m_a, 0.005, region), gone)
+    far = Region(
+        region.kind, 1, 0.0, region.centroid_W, 0.0, 0.0, np.array([[0.2, 0.1], [0.25, 0.15]])
+    )
+    assert not vanished_points(before, m_a, 0.005, far).any()
+    with pytest.raises(GrasptraceError, match="threshold"):
+        vanished_points(before, m_a, 0.0)
+    with pytest.raises(GrasptraceError, match=r"\(m, 3\)"):
+        vanished_points(before[:, :2], m_a)
 
 
 def test_mismatched_maps_raise():

@@ -45,6 +45,9 @@ class LocalizationConfig:
         Height difference that marks a cell as taken or put, m.
     min_region_cells : int
         Smallest connected region kept.
+    min_region_volume : float
+        A smaller region is kept too when the volume it gained or lost is at least this, m³
+        [ours: 2 cm³; a key standing in a holder covers a single row of cells].
     hand_search_radius : float
         Without a usable difference, the object is searched for within this distance of the
         hand at the grasp frame, m [ours].
@@ -54,6 +57,7 @@ class LocalizationConfig:
     cell: float = 0.003
     difference_threshold: float = 0.005
     min_region_cells: int = 20
+    min_region_volume: float = 2e-6
     hand_search_radius: float = 0.15
 
 

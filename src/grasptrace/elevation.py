@@ -31,6 +31,7 @@ __all__ = [
     "elevation_map",
     "difference_regions",
     "largest_region",
+    "vanished_points",
 ]
 
 
@@ -135,6 +136,11 @@ class Region:
         Mean height of the higher map over the region, metres.
     max_height : float
         Largest height of the higher map over the region, metres.
+    volume : float
+        Volume between the two maps over the region, m³.
+    top_height : float
+        95th percentile of the higher map's heights over the region, metres: the height of
+        the object's top, robust to a few outlying range points (0 when not computed).
     bbox_P : (2, 2) float
         ``[[x_min, y_min], [x_max, y_max]]`` of the region's cells in plane coordinates, m.
     """
@@ -146,6 +152,8 @@ class Region:
     mean_height: float
     max_height: float
     bbox_P: np.ndarray
+    volume: float = 0.0
+    top_height: float = 0.0
 
     def top_centroid_W(self, T_W_P: np.ndarray) -> np.ndarray:
         """The centroid raised by ``mean_height`` along the plane normal of ``T_W_P``."""
@@ -371,6 +379,7 @@ def difference_regions(
     after: ElevationMap,
     threshold: float = 0.005,
     min_cells: int = 20,
+    min_volume: float | None = None,
 ) -> tuple[Region, ...]:
     """Connected regions where the elevation changed between two maps.
 
@@ -385,7 +394,10 @@ def difference_regions(
     threshold : float
         Height change that counts, metres [spec: about 5 mm].
     min_cells : int
-        Smaller regions are dropped as noise [ours: 20 cells, 1.8 cm² at 3 mm cells].
+        Smaller regions are dropped as noise [ours: 20 cells, 1.8 cm² at 3 mm cells]...
+    min_volume : float, optional
+        ... unless the volume between the maps over them is at least this, m³, and they have
+        at least 4 cells (thin objects such as a key standing upright cover few cells).
 
     Returns
     -------
@@ -401,9 +413,9 @@ def difference_regions(
     T_W_P = before.T_W_P
     structure = np.ones((3, 3), dtype=bool)
     regions: list[Region] = []
-    for kind, mask, top in (
-        ("taken", both & (hb - ha > threshold), hb),
-        ("put", both & (ha - hb > threshold), ha),
+    for kind, mask, top, change in (
+        ("taken", both & (hb - ha > threshold), hb, hb - ha),
+        ("put", both & (ha - hb > threshold), ha, ha - hb),
     ):
         labels, n = ndimage.label(mask, structure=structure)
         if n == 0:
@@ -417,13 +429,23 @@ def difference_regions(
         cx = np.bincount(lab, weights=xs, minlength=n + 1)[1:] / counts
         cy = np.bincount(lab, weights=ys, minlength=n + 1)[1:] / counts
         mean_h = np.bincount(lab, weights=top[rows, cols], minlength=n + 1)[1:] / counts
+        volume = np.bincount(lab, weights=change[rows, cols], minlength=n + 1)[1:] * cell**2
         max_h = ndimage.maximum(top, labels, idx)
         x_min = ndimage.minimum(xs, lab, idx) - 0.5 * cell
         x_max = ndimage.maximum(xs, lab, idx) + 0.5 * cell
         y_min = ndimage.minimum(ys, lab, idx) - 0.5 * cell
         y_max = ndimage.maximum(ys, lab, idx) + 0.5 * cell
         centroids = apply_transform(T_W_P, np.stack([cx, cy, np.zeros(n)], axis=1))
-        for r in np.flatnonzero(counts >= min_cells):
+        keep = counts >= min_cells
+        if min_volume is not None:
+            keep |= (counts >= 4) & (volume >= min_volume)
+        kept = np.flatnonzero(keep)
+        if kept.size == 0:
+            continue
+        top95 = ndimage.labeled_comprehension(
+            top, labels, idx[kept], lambda v: np.percentile(v, 95), float, 0.0
+        )
+        for r, t95 in zip(kept, np.atleast_1d(top95), strict=True):
             regions.append(
                 Region(
                     kind=kind,
@@ -433,10 +455,59 @@ def difference_regions(
                     mean_height=float(mean_h[r]),
                     max_height=float(max_h[r]),
                     bbox_P=np.array([[x_min[r], y_min[r]], [x_max[r], y_max[r]]]),
+                    volume=float(volume[r]),
+                    top_height=float(t95),
                 )
             )
     regions.sort(key=lambda r: -r.n_cells)
     return tuple(regions)
+
+
+def vanished_points(
+    points_W: np.ndarray,
+    other: ElevationMap,
+    threshold: float = 0.005,
+    region: Region | None = None,
+) -> np.ndarray:
+    """Which points of one range image are gone in the other: the points of a moved object.
+
+    A point is gone when it stands more than ``threshold`` above the other image's map at its
+    cell (a cell the other image did not observe says nothing: such points are not counted).
+    Objects that stayed, such as a holder the object was taken from, keep their points, so
+    these are the points the moved object's model has to explain [ours].
+
+    Parameters
+    ----------
+    points_W : (m, 3) float
+        Range points of one image ("before" for taken objects), world frame, metres.
+    other : ElevationMap
+        The map of the other image ("after"), over the plane the points are measured from.
+    threshold : float
+        Height change that counts, metres (as for :func:`difference_regions`).
+    region : Region, optional
+        Keep only points over the region's bounding box, grown by one cell.
+
+    Returns
+    -------
+    (m,) bool
+        True for the points that are gone; non-finite rows are False.
+    """
+    pts = np.asarray(points_W, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise GrasptraceError(f"points_W: expected an (m, 3) array of points, found {pts.shape}")
+    if not np.isfinite(threshold) or threshold <= 0:
+        raise GrasptraceError(f"vanished points: threshold must be > 0 m, found {threshold}")
+    finite = np.all(np.isfinite(pts), axis=1)
+    p_P = apply_transform(invert_transform(other.T_W_P), np.where(finite[:, None], pts, 0.0))
+    ny, nx = other.heights.shape
+    ij = np.floor((p_P[:, :2] - other.origin) / other.cell).astype(np.int64)
+    inside = finite & (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] < ny)
+    i, j = np.where(inside, ij[:, 1], 0), np.where(inside, ij[:, 0], 0)
+    gone = inside & other.valid[i, j] & (p_P[:, 2] - other.heights[i, j] > threshold)
+    if region is not None:
+        lo, hi = region.bbox_P[0] - other.cell, region.bbox_P[1] + other.cell
+        gone &= np.all((p_P[:, :2] >= lo) & (p_P[:, :2] <= hi), axis=1)
+    return gone
 
 
 def largest_region(
