@@ -301,3 +301,84 @@ def test_non_finite_scene_points_are_dropped_with_a_warning(box_model):
     res = register(box_model, pts, T_true, CAMERA)
     assert res.warnings[0].startswith("5 non-finite")
     assert _box_errors(T_true, res.T_W_O)[0] < 2e-4
+
+
+def test_initial_poses_rest_a_square_stick_on_a_face():
+    # Across a square stick every direction has the same variance: principal axes alone
+    # would stand it on an edge (top at width * sqrt 2); the face normals decide instead.
+    w = 0.025
+    stick = oriented_points_from_mesh(trimesh.creation.box((0.24, w, w)))
+    poses = initial_poses(stick, np.zeros(3))
+    tops = [(stick.points @ T[:3, :3].T + T[:3, 3])[:, 2].max() for T in poses]
+    assert tops[0] == pytest.approx(0.24, abs=1e-3)
+    np.testing.assert_allclose(tops[1:], [w, w], atol=1e-3)
+
+
+def test_localize_best_on_the_points_that_are_gone():
+    # A key standing in a holder that stays: on the whole image the holder wins and the key's
+    # fit is pulled onto the holder's walls; on the points gone after the task (the key
+    # above the holder), with the rest as occluders that hide the key's foot, the key is
+    # found where it stood.
+    hold, key = (0.06, 0.05, 0.02), (0.03, 0.004, 0.055)
+    hold_mesh, key_mesh = trimesh.creation.box(hold), trimesh.creation.box(key)
+    T_hold = make_transform(rot_z(0.2), [0.0, 0.0, hold[2] / 2])
+    T_key = make_transform(rot_z(0.2), [0.0, 0.0, key[2] / 2])
+    before = _render([_posed(hold_mesh, T_hold), _posed(key_mesh, T_key)], noise=0.0005, rng=11)
+    plane = fit_table_plane(before, rng=0)
+    models = {"holder": oriented_points_from_mesh(hold_mesh),
+              "key": oriented_points_from_mesh(key_mesh)}  # fmt: skip
+    g = np.zeros(3)
+    whole = localize_best(models, before, g, CAMERA, plane, top_height=key[2])
+    assert whole.name == "holder"
+    assert _box_errors(T_key, whole.results["key"].T_W_O)[0] > 0.005
+    is_gone = before[:, 2] > hold[2] + 0.004
+    gone, stayed = before[is_gone], before[~is_gone]
+    choice = localize_best(models, gone, g, CAMERA, plane, top_height=key[2], occluders_W=stayed)
+    assert choice.name == "key" and choice.result.converged
+    dp, da = _box_errors(T_key, choice.result.T_W_O)
+    assert dp < 0.002 and da < 3.0
+    # without the occluders the key's hidden foot counts against the right pose
+    blind = localize(models["key"], gone, g, CAMERA, plane, top_height=key[2])
+    assert blind.candidate_inlier_fraction[0] < choice.result.inlier_fraction - 0.15
+    with pytest.raises(GrasptraceError, match="occluders_W"):
+        register(models["key"], gone, T_key, CAMERA, occluders_W=stayed[:, :2])
+
+
+def test_localize_with_the_top_height_keeps_a_plate_upright():
+    # A thin plate standing on its edge, seen mostly from its top edge: lying flat fits the
+    # few points as well, but the elevation map says how high the object stood.
+    size = (0.03, 0.003, 0.055)
+    mesh = trimesh.creation.box(size)
+    model = oriented_points_from_mesh(mesh)
+    T_true = make_transform(rot_z(1.1), [0.0, 0.0, size[2] / 2])
+    pts = _render([_posed(mesh, T_true)], noise=0.0005, rng=12)
+    plane = fit_table_plane(pts, rng=0)
+    res = localize(model, pts, np.zeros(3), CAMERA, plane, top_height=0.055)
+    top = (model.points @ res.T_W_O[:3, :3].T + res.T_W_O[:3, 3])[:, 2].max()
+    assert top == pytest.approx(0.055, abs=0.004)
+    assert res.initial_index == 0  # the 5.5 cm axis vertical
+    assert res.candidate_score.shape == (3,)
+    with pytest.raises(GrasptraceError, match="top_height"):
+        localize(model, pts, np.zeros(3), CAMERA, plane, top_height=float("nan"))
+
+
+def test_a_face_the_sensor_lost_does_not_pull_the_fit(box_model):
+    # Range sensors lose the returns of faces seen nearly edge-on. Remove one visible side
+    # face's returns: its model points must not latch onto the table or the top face.
+    T_true = make_transform(rot_z(0.4), [0.03, -0.02, BOX[2] / 2])
+    box_mesh = trimesh.creation.box(BOX)
+    pts = _render([_posed(box_mesh, T_true)], noise=0.001, rng=13)
+    p_O = (pts - T_true[:3, 3]) @ T_true[:3, :3]
+    on_face = (np.abs(p_O[:, 1] + BOX[1] / 2) < 0.002) & (np.abs(p_O[:, 2]) < BOX[2] / 2 - 0.001)
+    assert on_face.sum() > 50  # the face was seen
+    pts = pts[~on_face]
+    plane = fit_table_plane(pts, rng=0)
+    g = T_true[:3, 3] + [0.005, 0.005, 0.0]
+    res = localize(box_model, pts, g, CAMERA, plane)
+    dp, da = _box_errors(T_true, res.T_W_O)
+    # The lost face leaves the box free to slide along its normal but for the top's edge.
+    assert res.converged and dp < 0.0035 and da < 1.0
+    ungated = localize(box_model, pts, g, CAMERA, plane, RegistrationConfig(normal_gate_cos=-1))
+    assert _box_errors(T_true, ungated.T_W_O)[0] > dp
+    with pytest.raises(ConfigError, match="normal_gate_cos"):
+        RegistrationConfig(normal_gate_cos=1.5)

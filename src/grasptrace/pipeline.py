@@ -19,7 +19,13 @@ import numpy as np
 
 from grasptrace.config import Config, load_config
 from grasptrace.contacts import contact_web
-from grasptrace.elevation import difference_regions, elevation_map, fit_table_plane
+from grasptrace.elevation import (
+    ElevationMap,
+    difference_regions,
+    elevation_map,
+    fit_table_plane,
+    vanished_points,
+)
 from grasptrace.errors import GrasptraceError
 from grasptrace.fingers import virtual_fingers
 from grasptrace.hand import SEGMENT_INDEX, TIP_INDICES
@@ -133,6 +139,7 @@ class _Scene:
     after: object
     plane: object = None
     regions: tuple | None = None
+    after_map: ElevationMap | None = None
     used_regions: set = field(default_factory=set)
     last_pose: dict = field(default_factory=dict)
 
@@ -160,8 +167,10 @@ def _scene(recording: Recording, seg: Segmentation, config: Config, warnings: li
         m_before = elevation_map(scene.before.points_W, scene.plane, loc.cell)
         m_after = elevation_map(scene.after.points_W, scene.plane, loc.cell)
         scene.regions = difference_regions(
-            m_before, m_after, loc.difference_threshold, loc.min_region_cells
-        )
+            m_before, m_after, loc.difference_threshold, loc.min_region_cells,
+            loc.min_region_volume,
+        )  # fmt: skip
+        scene.after_map = m_after
     except GrasptraceError as exc:
         warnings.append(f"elevation maps could not be compared: {exc}")
         return scene
@@ -197,7 +206,7 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
     if scene.plane is None or scene.before is None:
         sw.append(f"subtask {st.index}: no 'before' range image with a table: object not localized")
         return None, None, None
-    gross = None
+    gross = own = others = top = None
     if scene.regions:
         # [ours] each taken region goes to the subtask whose hand is nearest to it at the grasp
         cands = [
@@ -209,6 +218,19 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
             _, i = min(cands)
             scene.used_regions.add(i)
             gross = scene.regions[i].centroid_W
+            top = scene.regions[i].top_height
+            # [ours] Fit the points that are gone after the task: the moved object's own, so
+            # that an object that stayed (the holder a key stood in) neither attracts the fit
+            # nor wins the model choice by explaining itself.
+            gone = vanished_points(
+                scene.before.points_W,
+                scene.after_map,
+                config.localization.difference_threshold,
+                scene.regions[i],
+            )
+            if gone.sum() >= config.registration.min_correspondences:
+                own = scene.before.points_W[gone]
+                others = scene.before.points_W[~gone]  # may hide parts of the object
     if gross is None:
         # [ours] no difference region: the object is where the hand grasped it
         gross = hand_at_grasp - scene.plane.normal * float(
@@ -222,9 +244,11 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
     if cam is None:
         cam = gross + np.array([0.0, 0.0, 1.0])
         sw.append(f"{scene.before.file}: no camera pose; visibility assumed from above")
+    points = scene.before.points_W if own is None else own
     choice = localize_best(
-        scene.models, scene.before.points_W, gross, cam, scene.plane, config.registration
-    )
+        scene.models, points, gross, cam, scene.plane, config.registration, top_height=top,
+        occluders_W=others,
+    )  # fmt: skip
     if not choice.result.converged:
         sw.append(
             f"subtask {st.index}: 3DTM did not converge for {choice.name!r}; its pose before"

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from grasptrace.elevation import TablePlane
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.surface import OrientedPoints, normals_from_points
-from grasptrace.transforms import make_transform
+from grasptrace.transforms import apply_transform, make_transform
 
 __all__ = [
     "RegistrationConfig",
@@ -73,6 +73,16 @@ class RegistrationConfig:
         Levels before the last use at most this many model points (an even subset).
     visibility_cos : float
         A model point takes part when ``n · (c − p) / |c − p|`` exceeds this (c the camera).
+    score_visibility_cos : float
+        The same bound for the model points a fit is scored on (inlier fraction, RMS,
+        coverage) [ours: 0.25]: faces seen within about 15° of edge-on may have no returns,
+        so they neither confirm nor count against a fit.
+    normal_gate_cos : float
+        A model point and a range point match only when their normals agree to better than
+        arccos of this (the range normals by local PCA; the nearest agreeing one of the 4
+        nearest) [ours: 0.5, 60°; -1 disables]. Range
+        sensors lose the returns of faces seen nearly edge-on; without the gate such a face's
+        model points latch onto the table or the next face and pull the fit off.
     inlier_k : float
         Inliers: matched visible points with ``|z| < inlier_k · sigma_end``.
     min_inlier_fraction : float
@@ -99,6 +109,10 @@ class RegistrationConfig:
     yaw_offsets_deg : tuple of float
         Extra turns about the vertical tried for each of the three poses, degrees
         (``(0.0,)``: the paper's three poses only).
+    top_height_slack : float
+        When :func:`localize` is told the height of the object's top (from the elevation
+        difference), only the fits whose top is within this of the best-matching one compete,
+        metres [ours: a key standing in a holder is not fitted lying flat].
     """
 
     sigma_start: float = 0.03
@@ -111,6 +125,8 @@ class RegistrationConfig:
     normal_weight: float = 0.02
     coarse_max_points: int = 1500
     visibility_cos: float = 0.05
+    score_visibility_cos: float = 0.25
+    normal_gate_cos: float = 0.5
     inlier_k: float = 3.0
     min_inlier_fraction: float = 0.5
     min_correspondences: int = 12
@@ -120,6 +136,7 @@ class RegistrationConfig:
     table_clearance: float = 0.004
     align_yaw_to_scene: bool = True
     yaw_offsets_deg: tuple[float, ...] = (0.0,)
+    top_height_slack: float = 0.005
 
     def __post_init__(self) -> None:
         positive = (
@@ -140,10 +157,10 @@ class RegistrationConfig:
                 f"RegistrationConfig: expected sigma_end <= sigma_start, found "
                 f"{self.sigma_end} > {self.sigma_start}"
             )
-        if not (np.isfinite(self.normal_weight) and self.normal_weight >= 0):
-            raise ConfigError(
-                f"RegistrationConfig.normal_weight: expected >= 0, found {self.normal_weight}"
-            )
+        for name in ("normal_weight", "top_height_slack"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"RegistrationConfig.{name}: expected >= 0, found {v}")
         for name in ("n_levels", "max_iterations_per_level", "coarse_max_points"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(
@@ -164,10 +181,15 @@ class RegistrationConfig:
                 f"RegistrationConfig.selection: expected 'rms_truncated', 'rms' or 'cost', found "
                 f"{self.selection!r}"
             )
-        if not -1.0 < self.visibility_cos < 1.0:
+        for name in ("visibility_cos", "score_visibility_cos"):
+            if not -1.0 < getattr(self, name) < 1.0:
+                raise ConfigError(
+                    f"RegistrationConfig.{name}: expected in (-1, 1), found {getattr(self, name)}"
+                )
+        if not -1.0 <= self.normal_gate_cos < 1.0:
             raise ConfigError(
-                f"RegistrationConfig.visibility_cos: expected in (-1, 1), found "
-                f"{self.visibility_cos}"
+                f"RegistrationConfig.normal_gate_cos: expected in [-1, 1), found "
+                f"{self.normal_gate_cos}"
             )
         if len(self.yaw_offsets_deg) < 1:
             raise ConfigError("RegistrationConfig.yaw_offsets_deg: expected at least one value")
@@ -336,16 +358,66 @@ def _key(p: np.ndarray, n: np.ndarray, normal_weight: float) -> np.ndarray:
     return p if normal_weight == 0 else np.hstack([p, normal_weight * n])
 
 
-def _scene_tree(scene: np.ndarray, camera: np.ndarray, normal_weight: float) -> cKDTree:
-    if normal_weight == 0 or scene.shape[0] < 3:
-        return cKDTree(scene if normal_weight == 0 else np.hstack([scene, np.zeros_like(scene)]))
+def _scene_tree(
+    scene: np.ndarray, camera: np.ndarray, normal_weight: float
+) -> tuple[cKDTree, np.ndarray | None]:
+    """The association tree and the scene normals (None with fewer than 3 points)."""
+    if scene.shape[0] < 3:
+        pad = scene if normal_weight == 0 else np.hstack([scene, np.zeros_like(scene)])
+        return cKDTree(pad), None
     n = normals_from_points(scene, camera, k=12)
-    return cKDTree(np.hstack([scene, normal_weight * n]))
+    return cKDTree(_key(scene, n, normal_weight)), n
+
+
+def _match(tree: cKDTree, snormals, p: np.ndarray, n: np.ndarray, bound: float, cfg):
+    """Nearest range point of each model point within ``bound`` whose normal agrees with the
+    model normal (``normal_gate_cos``, among the 4 nearest): (distance, index), inf and
+    the tree size where none.
+
+    A model face the sensor did not see (seen edge-on) must not latch onto the table or a
+    neighbouring face, which have other normals.
+    """
+    key = _key(p, n, cfg.normal_weight)
+    if snormals is None or cfg.normal_gate_cos <= -1.0:
+        return tree.query(key, distance_upper_bound=bound)
+    d, j = tree.query(key, k=4, distance_upper_bound=bound)
+    found = np.isfinite(d)
+    jj = np.where(found, j, 0)
+    agree = found & (np.einsum("mi,mki->mk", n, snormals[jj]) > cfg.normal_gate_cos)
+    first = np.argmax(agree, axis=1)
+    rows = np.arange(len(p))
+    has = agree[rows, first]
+    return np.where(has, d[rows, first], np.inf), np.where(has, j[rows, first], tree.n)
 
 
 def _visible(p: np.ndarray, n: np.ndarray, camera: np.ndarray, cos_min: float) -> np.ndarray:
     view = camera - p
     return np.einsum("ij,ij->i", n, view) > cos_min * np.linalg.norm(view, axis=1)
+
+
+class _Occluders:
+    """Range points that may hide model points from the camera (other objects).
+
+    A model point is hidden when one of the 4 range points nearest its line of sight (within
+    ``angle`` rad) is nearer the camera by more than ``depth_margin`` m.
+    """
+
+    def __init__(self, points_W: np.ndarray, camera: np.ndarray, angle: float = 0.004,
+                 depth_margin: float = 0.005):  # fmt: skip
+        v = points_W - camera
+        self.depth = np.linalg.norm(v, axis=1)
+        self.tree = cKDTree(v / self.depth[:, None])
+        self.camera, self.angle, self.margin = camera, angle, depth_margin
+
+    def hidden(self, p: np.ndarray) -> np.ndarray:
+        v = p - self.camera
+        dist = np.linalg.norm(v, axis=1)
+        k = min(4, self.tree.n)
+        d, j = self.tree.query(v / dist[:, None], k=k, distance_upper_bound=self.angle)
+        d, j = d.reshape(len(p), k), j.reshape(len(p), k)
+        found = np.isfinite(d)
+        near = np.where(found, self.depth[np.where(found, j, 0)], np.inf)
+        return np.any(near < dist[:, None] - self.margin, axis=1)
 
 
 def _posed(T: np.ndarray, P: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -367,6 +439,7 @@ def _fit_one(
     P: np.ndarray,
     N: np.ndarray,
     tree: cKDTree,
+    snormals: np.ndarray | None,
     scene: np.ndarray,
     camera: np.ndarray,
     T0: np.ndarray,
@@ -388,7 +461,7 @@ def _fit_one(
             p, n = _posed(T, Pl, Nl)
             vis = _visible(p, n, camera, cfg.visibility_cos)
             p, n = p[vis], n[vis]
-            d, j = tree.query(_key(p, n, cfg.normal_weight), distance_upper_bound=bound)
+            d, j = _match(tree, snormals, p, n, bound, cfg)
             ok = np.isfinite(d)
             if ok.sum() < cfg.min_correspondences:
                 return _Fit(
@@ -430,19 +503,23 @@ def _score(
     P: np.ndarray,
     N: np.ndarray,
     tree: cKDTree,
+    snormals: np.ndarray | None,
     scene: np.ndarray,
     camera: np.ndarray,
     cfg: RegistrationConfig,
+    occluders: _Occluders | None = None,
 ) -> _Score:
     sigma = float(cfg.sigma_end)
     bound = max(cfg.association_factor * sigma, cfg.min_association_distance)
     p, n = _posed(T, P, N)
-    vis = _visible(p, n, camera, cfg.visibility_cos)
+    vis = _visible(p, n, camera, cfg.score_visibility_cos)
+    if occluders is not None and vis.any():
+        vis[vis] = ~occluders.hidden(p[vis])
     n_vis = int(vis.sum())
     if n_vis == 0:
         return _Score(None, 0.0, float(lorentzian(bound, sigma)), 0, 0, cfg.inlier_k * sigma)
     p, n = p[vis], n[vis]
-    d, j = tree.query(_key(p, n, cfg.normal_weight), distance_upper_bound=bound)
+    d, j = _match(tree, snormals, p, n, bound, cfg)
     ok = np.isfinite(d)
     z = np.full(n_vis, bound)
     z[ok] = np.einsum("ij,ij->i", n[ok], p[ok] - scene[j[ok]])
@@ -466,6 +543,7 @@ def register(
     T_W_O_init: np.ndarray,
     camera_center_W: np.ndarray,
     config: RegistrationConfig | None = None,
+    occluders_W: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Fit an object model to range points from one or several initial poses (3DTM).
 
@@ -481,6 +559,9 @@ def register(
     camera_center_W : (3,) float
         Position of the range sensor in the world (for visibility), metres.
     config : RegistrationConfig, optional
+    occluders_W : (o, 3) float, optional
+        Range points of other objects that may hide parts of the model (a holder the object
+        stands in): hidden model points neither confirm nor count against a fit's score.
 
     Returns
     -------
@@ -502,9 +583,16 @@ def register(
     starts = inits[:, :3, :3] @ P.mean(axis=0) + inits[:, :3, 3]  # (k, 3) model centroids
     d2 = ((scene[:, None, :] - starts[None]) ** 2).sum(axis=2).min(axis=1)
     scene = scene[d2 <= reach * reach]  # may be empty: the fits then fail and say so
-    tree = _scene_tree(scene, camera, cfg.normal_weight)
-    fits = [_fit_one(P, N, tree, scene, camera, T0, cfg) for T0 in inits]
-    scores = [_score(f.T, P, N, tree, scene, camera, cfg) for f in fits]
+    tree, snormals = _scene_tree(scene, camera, cfg.normal_weight)
+    fits = [_fit_one(P, N, tree, snormals, scene, camera, T0, cfg) for T0 in inits]
+    occ = None
+    if occluders_W is not None:
+        o = np.asarray(occluders_W, dtype=float)
+        if o.ndim != 2 or o.shape[1] != 3:
+            raise GrasptraceError(f"occluders_W: expected an (m, 3) array, found {o.shape}")
+        o = o[np.all(np.isfinite(o), axis=1)]
+        occ = _Occluders(o, camera) if len(o) else None
+    scores = [_score(f.T, P, N, tree, snormals, scene, camera, cfg, occ) for f in fits]
     rms = np.array([np.inf if s.rms is None else s.rms for s in scores])
     frac = np.array([s.inlier_fraction for s in scores])
     cost = np.array([s.cost for s in scores])
@@ -570,6 +658,45 @@ def _principal_axes(points: np.ndarray) -> np.ndarray:
     return axes
 
 
+def _resting_axes(model: OrientedPoints, min_face_fraction: float = 0.05) -> np.ndarray:
+    """Axes (3, 3) to stand the object on, columns by decreasing variance, right-handed.
+
+    The principal axes, except that the normals of large flat faces (a cluster of equal
+    normals holding at least ``min_face_fraction`` of the points) take precedence: a
+    square-section stick's principal axes across it are arbitrary (any direction in the
+    section has the same variance), so resting it on them would stand it on an edge.
+    """
+    pts, nrm = model.points, model.normals
+    pca = _principal_axes(pts)
+    # Face axes: unique normal directions (sign ignored), largest clusters first.
+    flipped = np.where((nrm @ np.array([0.57, 0.59, 0.571]))[:, None] < 0, -nrm, nrm)
+    keys, counts = np.unique(np.round(flipped, 2), axis=0, return_counts=True)
+    faces = []
+    for j in np.argsort(-counts):
+        if counts[j] < min_face_fraction * len(pts) or len(faces) == 2:
+            break
+        f = keys[j] / np.linalg.norm(keys[j])
+        if all(abs(f @ g) < 0.1 for g in faces):  # only (nearly) orthogonal face axes
+            faces.append(f)
+    if not faces:
+        return pca
+    a = faces[0]
+    if len(faces) == 2:
+        b = faces[1] - (faces[1] @ a) * a
+    else:  # the principal axis of the points across the face axis
+        c = pts - pts.mean(axis=0)
+        c = c - np.outer(c @ a, a)
+        _, vecs = np.linalg.eigh(c.T @ c)
+        b = vecs[:, -1] - (vecs[:, -1] @ a) * a
+    b /= np.linalg.norm(b)
+    basis = np.stack([a, b, np.cross(a, b)], axis=1)
+    var = ((pts - pts.mean(axis=0)) @ basis).var(axis=0)
+    axes = basis[:, np.argsort(-var, kind="stable")]
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1.0
+    return axes
+
+
 def _support(
     gross_position_W: np.ndarray, table_plane: TablePlane | None
 ) -> tuple[np.ndarray, float]:
@@ -589,9 +716,11 @@ def initial_poses(
 ) -> np.ndarray:
     """Three orthogonal initial poses resting on the table at the gross position [paper].
 
-    Pose i stands the object on its i-th principal axis (largest variance first): that axis
-    is vertical, the longer of the other two follows ``heading_W``, and the lowest model point
-    touches the support surface, with the model's centroid above the gross position.
+    Pose i stands the object on its i-th principal axis (largest variance first; the normals
+    of large flat faces take precedence over principal axes [ours], so that a square stick
+    lies on a face, not on an edge): that axis is vertical, the longer of the other two
+    follows ``heading_W``, and the lowest model point touches the support surface, with the
+    model's centroid above the gross position.
 
     Parameters
     ----------
@@ -617,7 +746,7 @@ def initial_poses(
     if np.linalg.norm(h) < 1e-9:
         h = np.array([0.0, 1.0, 0.0]) - up[1] * up
     h /= np.linalg.norm(h)
-    axes = _principal_axes(model.points)
+    axes = _resting_axes(model)
     centroid = model.points.mean(axis=0)
     poses = []
     for i in range(3):
@@ -676,6 +805,8 @@ def localize(
     camera_center_W: np.ndarray,
     table_plane: TablePlane | None = None,
     config: RegistrationConfig | None = None,
+    top_height: float | None = None,
+    occluders_W: np.ndarray | None = None,
 ) -> RegistrationResult:
     """Localize an object from its gross position: 3DTM from three orthogonal poses [paper].
 
@@ -697,6 +828,12 @@ def localize(
         The table; default the horizontal plane through the gross position (table points are
         then kept).
     config : RegistrationConfig, optional
+    top_height : float, optional
+        Height of the object's top above the support before it was moved (a taken region's
+        ``top_height``), metres: among the accepted fits, only those whose top comes nearest
+        to it (within ``config.top_height_slack``) compete on the selection key.
+    occluders_W : (o, 3) float, optional
+        As for :func:`register`.
 
     Returns
     -------
@@ -740,10 +877,44 @@ def localize(
                 f"{np.round(g, 3).tolist()} (expected at least {cfg.min_correspondences})",
             ),
         )
-    result = register(model, crop, inits, camera, cfg)
+    if top_height is None:
+        result = register(model, crop, inits, camera, cfg, occluders_W)
+    else:
+        result = _register_by_top(
+            model, crop, inits, camera, cfg, up, height, top_height, occluders_W
+        )
     if warnings:
         result = _with_warnings(result, warnings)
     return result
+
+
+def _register_by_top(
+    model: OrientedPoints,
+    crop: np.ndarray,
+    inits: np.ndarray,
+    camera: np.ndarray,
+    cfg: RegistrationConfig,
+    up: np.ndarray,
+    height: float,
+    top_height: float,
+    occluders_W: np.ndarray | None,
+) -> RegistrationResult:
+    """3DTM from each start; among the accepted fits, those whose top comes nearest to
+    ``top_height`` (within ``cfg.top_height_slack``) compete on the selection key."""
+    if not np.isfinite(top_height):
+        raise GrasptraceError(f"top_height: expected a finite height in m, found {top_height}")
+    fits = [register(model, crop, T0, camera, cfg, occluders_W) for T0 in inits]  # three
+    key = np.array([float(f.candidate_score[0]) for f in fits])
+    frac = np.array([float(f.candidate_inlier_fraction[0]) for f in fits])
+    tops = np.array([(apply_transform(f.T_W_O, model.points) @ up).max() - height for f in fits])
+    miss = np.abs(tops - top_height)
+    ok = np.array([f.converged for f in fits])
+    pool = ok if ok.any() else np.ones(len(fits), dtype=bool)
+    pool &= miss <= miss[pool].min() + cfg.top_height_slack
+    best = int(np.flatnonzero(pool)[np.argmin(key[pool])])
+    fields = dict(fits[best].__dict__)
+    fields.update(initial_index=best, candidate_score=key, candidate_inlier_fraction=frac)
+    return RegistrationResult(**fields)
 
 
 def _with_warnings(result: RegistrationResult, extra: tuple[str, ...]) -> RegistrationResult:
@@ -763,7 +934,7 @@ def _coverage(
     if scene.shape[0] == 0:
         return 0.0
     p, n = _posed(result.T_W_O, model.points, model.normals)
-    vis = _visible(p, n, camera, cfg.visibility_cos)
+    vis = _visible(p, n, camera, cfg.score_visibility_cos)
     if not vis.any():
         return 0.0
     p, n = p[vis], n[vis]
@@ -780,6 +951,8 @@ def localize_best(
     camera_center_W: np.ndarray,
     table_plane: TablePlane | None = None,
     config: RegistrationConfig | None = None,
+    top_height: float | None = None,
+    occluders_W: np.ndarray | None = None,
 ) -> ModelChoice:
     """Localize each of several object models and keep the one that fits best [ours].
 
@@ -794,6 +967,8 @@ def localize_best(
     models : dict of str to OrientedPoints
         Candidate object models by name (at least one).
     scene_points_W, gross_position_W, camera_center_W, table_plane, config
+        As for :func:`localize`.
+    top_height, occluders_W : optional
         As for :func:`localize`.
 
     Returns
@@ -814,7 +989,7 @@ def localize_best(
     results: dict[str, RegistrationResult] = {}
     scores: dict[str, float] = {}
     for name, model in models.items():  # a handful of models: not a hot loop
-        res = localize(model, scene, g, camera, table_plane, cfg)
+        res = localize(model, scene, g, camera, table_plane, cfg, top_height, occluders_W)
         cov = _coverage(res, model, common, camera, cfg)
         f = res.inlier_fraction
         results[name] = res
