@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -117,6 +118,18 @@ def test_synthesized_grasp_has_its_contacts(leaf):
     if leaf != "none":
         assert geom.touching.any()
         assert d.min() < G.CONTACT_TOLERANCE
+
+
+@pytest.mark.parametrize("leaf", ["nonvolar.fingertip.prismatic.3", "volar.cylindrical.type2"])
+def test_label_margin_keeps_segments_off_the_threshold(leaf):
+    rng = np.random.default_rng(4)
+    scene, name = _leaf_scene(leaf, rng)
+    margin = 0.003
+    grasp = G.synthesize_grasp(leaf, scene, name, HandModel(), rng, label_margin=margin)
+    d = grasp.geometry.distance
+    for tol in (G.CONTACT_TOLERANCE - margin, G.CONTACT_TOLERANCE + margin):
+        moved = dataclasses.replace(grasp.geometry, touching=d <= tol)
+        assert G.leaf_problems(leaf, moved) == []
 
 
 def test_leaf_problems_detect_violations():

@@ -1113,12 +1113,14 @@ def synthesize_grasp(
     *,
     max_tries: int = 80,
     accept: Callable[[GraspGeometry], list[str]] | None = None,
+    label_margin: float = 0.0,
 ) -> Grasp:
     """Synthesize a grasp of ``leaf`` on object ``target_name`` of ``scene``.
 
     Plans are drawn from ``rng`` until one closes into a geometry that satisfies the leaf
     (:func:`leaf_problems`) and, if given, ``accept`` (extra scenario requirements, returning
-    a list of problems).
+    a list of problems). With ``label_margin`` > 0 (m) the leaf must also hold with the
+    contact tolerance moved by that much either way: no segment sits on the threshold.
 
     Raises
     ------
@@ -1176,6 +1178,10 @@ def synthesize_grasp(
             glove = g_thumb
         geom = grasp_geometry(model, glove, T, target, scene)
         problems = leaf_problems(leaf, geom)
+        if label_margin > 0 and not problems:
+            for tol in (CONTACT_TOLERANCE - label_margin, CONTACT_TOLERANCE + label_margin):
+                moved = dataclasses.replace(geom, touching=geom.distance <= tol)
+                problems += [f"at {tol * 1e3:.0f} mm: {p}" for p in leaf_problems(leaf, moved)]
         if accept is not None:
             problems += accept(geom)
         if not problems:

@@ -69,6 +69,9 @@ class SimulationConfig:
     screw_hz: Range = (0.5, 1.0)  # twist strokes per second of the screw task
     speed: float = 1.0  # > 1 makes every movement faster (shorter recordings)
     tremor: float = 1.0  # scale of the physiological tremor and sway
+    # Grasps must keep their leaf when the contact tolerance moves by this much either way (m):
+    # 0 accepts grasps on a threshold, whose label no measured hand can be expected to keep.
+    label_margin_m: float = 0.0
 
 
 def _draw(value: Range, rng: np.random.Generator) -> float:
@@ -146,10 +149,13 @@ def _pick_place(
     T_after: np.ndarray | None = None,
     distance=(0.17, 0.24),
     accept: Callable | None = None,
+    label_margin: float = 0.0,
 ) -> tuple[_Subtask, Scene]:
     """One subtask: reach, grasp, lift, transport, place, release, withdraw."""
     obj = scene.get(name)
-    grasp = synthesize_grasp(leaf, scene, name, model, rng, accept=accept)
+    grasp = synthesize_grasp(
+        leaf, scene, name, model, rng, accept=accept, label_margin=label_margin
+    )
     t_grasp = ch.reach(
         grasp.T_W_H,
         grasp.open_glove,
@@ -262,7 +268,7 @@ def _leaf_scenario(leaf: str) -> Callable:
         model, relaxed, ch = _begin(scene, rng, cfg)
         name = shape.name
         if leaf == "none":
-            grasp = synthesize_grasp(leaf, scene, name, model, rng)
+            grasp = synthesize_grasp(leaf, scene, name, model, rng, label_margin=cfg.label_margin_m)
             t_g = ch.reach(
                 grasp.T_W_H,
                 grasp.open_glove,
@@ -276,7 +282,7 @@ def _leaf_scenario(leaf: str) -> Callable:
             _retreat(ch, grasp, rng, cfg.speed, relaxed)
             subs = [_Subtask(name, leaf, t_g, t_r, objs[0].T_W_O.copy(), grasp)]
         elif leaf == "unknown":
-            grasp = synthesize_grasp(leaf, scene, name, model, rng)
+            grasp = synthesize_grasp(leaf, scene, name, model, rng, label_margin=cfg.label_margin_m)
             t_g = ch.reach(
                 grasp.T_W_H,
                 grasp.open_glove,
@@ -298,11 +304,15 @@ def _leaf_scenario(leaf: str) -> Callable:
             h2 = objs[2].T_W_O
             T_after = make_transform(h2[:3, :3], [h2[0, 3], h2[1, 3], 0.0])
             sub, scene = _pick_place(
-                ch, scene, name, leaf, model, rng, cfg.speed, relaxed, T_after=T_after
-            )
+                ch, scene, name, leaf, model, rng, cfg.speed, relaxed, T_after=T_after,
+                label_margin=cfg.label_margin_m,
+            )  # fmt: skip
             subs = [sub]
         else:
-            sub, scene = _pick_place(ch, scene, name, leaf, model, rng, cfg.speed, relaxed)
+            sub, scene = _pick_place(
+                ch, scene, name, leaf, model, rng, cfg.speed, relaxed,
+                label_margin=cfg.label_margin_m,
+            )  # fmt: skip
             subs = [sub]
         _end(ch, rng, cfg, relaxed)
         motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
@@ -327,6 +337,7 @@ def _paper_cylinder(rng, cfg) -> _Build:
         cfg.speed,
         relaxed,
         distance=(0.18, 0.22),
+        label_margin=cfg.label_margin_m,
     )
     _end(ch, rng, cfg, relaxed)
     motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
@@ -381,8 +392,9 @@ def _paper_stick(rng, cfg) -> _Build:
     for _ in range(10):
         try:
             grasp = synthesize_grasp(
-                leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=30
-            )
+                leaf, scene, "stick", model, rng, accept=_stick_accept, max_tries=30,
+                label_margin=cfg.label_margin_m,
+            )  # fmt: skip
         except SimulationError:
             continue
         T_H_O = invert_transform(grasp.T_W_H) @ s_obj.T_W_O
@@ -451,7 +463,7 @@ def _paper_screw(rng, cfg) -> _Build:
     for _ in range(40):
         stroke = np.radians(rng.uniform(40, 65))
         thetas = np.linspace(stroke / 2, -stroke / 2, 9)  # tightening: clockwise from above
-        grasp = synthesize_grasp(leaf, scene, "cap", model, rng)
+        grasp = synthesize_grasp(leaf, scene, "cap", model, rng, label_margin=cfg.label_margin_m)
         configs = G.screw_configurations(model, grasp, cap_obj, scene, thetas)
         # The grasp (first stroke's start) must be a disc grasp; along the stroke the
         # fingertips must stay on the cap without penetrating it.
@@ -563,6 +575,7 @@ def _ntask(rng, cfg) -> _Build:
             cfg.speed,
             relaxed,
             distance=(0.15, 0.25),
+            label_margin=cfg.label_margin_m,
         )
         subs.append(sub)
         ch.hold(rng.uniform(0.3, 0.8) / cfg.speed)
