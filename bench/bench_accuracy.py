@@ -391,6 +391,17 @@ def main(argv=None) -> int:
                     help="only simulate the suite's recordings")  # fmt: skip
     ap.add_argument("--sim-timeout", type=float, default=180.0,
                     help="skip a seed whose simulation takes longer (s)")  # fmt: skip
+    ap.add_argument(
+        "--leaf-margin",
+        type=float,
+        default=0.003,
+        help="label margin of the leaf suite's grasps, m (simulator label_margin_m)",
+    )
+    ap.add_argument(
+        "--no-margin-too",
+        action="store_true",
+        help="also run the leaf suite with margin 0 (grasps on thresholds)",
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     work = pathlib.Path(args.work or tempfile.mkdtemp(prefix="grasptrace-acc-"))
@@ -413,6 +424,8 @@ def main(argv=None) -> int:
         for _ in range(args.leaf_n):
             plan["leaves"].append((leaf, seed))
             seed += 1
+    if args.no_margin_too:
+        plan["leaves-m0"] = [(leaf, s) for leaf, s in plan["leaves"]]
     plan["screw"] = []
     for _ in range(ap_screw):
         plan["screw"].append(("paper-screw", seed))
@@ -425,23 +438,35 @@ def main(argv=None) -> int:
     skipped: list[str] = []
     for group, items in plan.items():
         results[group] = []
-        for scenario, s in items:
-            path = work / f"{scenario}-{s}"
-            if not (path / "recording.toml").exists():
-                overrides = {
-                    "leaves": {"bias_deg": (3.0, 12.0)},
-                    "screw": {"screw_hz": (0.3, 1.5)},
-                }.get(group, {})
+        for scenario, s0 in items:
+            overrides = {
+                "leaves": {"bias_deg": (3.0, 12.0), "label_margin_m": args.leaf_margin},
+                "leaves-m0": {"bias_deg": (3.0, 12.0)},
+                "screw": {"screw_hz": (0.3, 1.5)},
+            }.get(group, {})
+            suffix = f"-m{args.leaf_margin * 1000:g}" if group == "leaves" else ""
+            # A leaf whose grasp cannot be synthesized for a seed takes a spare seed, so that
+            # every leaf has --leaf-n recordings.
+            spares = [s0 + 1_000_000 * k for k in range(4 if group.startswith("leaves") else 1)]
+            path = None
+            for s in spares:
+                cand = work / f"{scenario}-{s}{suffix}"
+                if (cand / "recording.toml").exists():
+                    path = cand
+                    break
                 try:
                     with time_limit(args.sim_timeout):
-                        simulate(scenario, path, seed=s, **overrides)
+                        simulate(scenario, cand, seed=s, overwrite=cand.exists(), **overrides)
+                    path = cand
+                    break
                 except (SimulationError, TimeoutError) as exc:
                     skipped.append(f"{scenario} seed {s}: {type(exc).__name__}: {str(exc)[:120]}")
-                    continue
+            if path is None:
+                continue
             if args.simulate_only:
                 continue
             results[group].append(cached_evaluate(path, Config(), args.tag + "reo"))
-            if group == "leaves":
+            if group == "leaves":  # what the search buys
                 no_reo = Config(grasp=GraspConfig(reorient=False))
                 results_noreo.append(cached_evaluate(path, no_reo, args.tag + "noreo"))
             done += 1
@@ -452,16 +477,22 @@ def main(argv=None) -> int:
         return 0
     lines = [f"Command: `.venv/bin/python bench/bench_accuracy.py --n {args.n}"
              f" --leaf-n {args.leaf_n}"
-             f" --paper-n {args.paper_n} --seed {args.seed}`", ""]  # fmt: skip
+             f" --paper-n {args.paper_n} --seed {args.seed} --leaf-margin {args.leaf_margin}"
+             f"{' --no-margin-too' if args.no_margin_too else ''}`", ""]  # fmt: skip
     lines += summarize(results["mixed"], f"Mixed suite ({len(results['mixed'])} recordings)")
     lines += summarize(results["paper-cylinder"], "Paper 1-task #1: cylinder")
     lines += summarize(results["paper-stick"], "Paper 1-task #2: stick")
     if results.get("screw"):
         lines += summarize(results["screw"], "Screw tasks, twist strokes at 0.3–1.5 Hz")
-    lines += summarize(results["leaves"], "Leaf suite, tracker bias 3–12°, with re-orientation")
+    lines += summarize(results["leaves"], f"Leaf suite, tracker bias 3–12°, label margin "
+                       f"{args.leaf_margin * 1000:g} mm, with re-orientation")  # fmt: skip
     lines += confusion(results["leaves"])
     lines += summarize(results_noreo, "Leaf suite, without re-orientation")
     lines += confusion(results_noreo)
+    if results.get("leaves-m0"):
+        lines += summarize(results["leaves-m0"], "Leaf suite with label margin 0 (grasps on "
+                           "thresholds), with re-orientation")  # fmt: skip
+        lines += confusion(results["leaves-m0"])
     shares = collections.defaultdict(float)
     for r in results["mixed"]:
         for k, v in r["timings"].items():

@@ -75,13 +75,18 @@ CLIP = 0.05
 # recordings and their cached Pass-2 inputs
 
 
+#: Label margin of the simulated grasps (m); set from --margin.
+MARGIN = [0.0]
+
+
 def ensure_bundle(root: pathlib.Path, scenario: str, seed: int) -> pathlib.Path:
     """The bundle ``root/<scenario>-<seed>``, simulated (bias 3–12°) if missing."""
     out = root / f"{scenario}-{seed}"
     if not (out / "truth.json").exists():
         from grasptrace.simulate import simulate
 
-        simulate(scenario, out, seed=seed, bias_deg=(3, 12), overwrite=out.exists())
+        simulate(scenario, out, seed=seed, bias_deg=(3, 12), overwrite=out.exists(),
+                 label_margin_m=MARGIN[0])  # fmt: skip
     return out
 
 
@@ -95,7 +100,9 @@ def prepare(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
     """Per subtask: measured segments at the grasp frame, pivot, poses, truth (cached)."""
     f = cache / f"{bundle.name}.pkl"
     if f.exists():
-        return pickle.loads(f.read_bytes())
+        out = pickle.loads(f.read_bytes())
+        if all("window" in e or not e["found"] for e in out):
+            return out
     rec = load_recording(bundle)
     an = analyze(rec, Config(grasp=GraspConfig(reorient=False)))
     truth = json.loads((bundle / "truth.json").read_text())
@@ -129,6 +136,7 @@ def prepare(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
                 grasp_time=float(an.track.t[k]),
                 seg_meas=an.track.segments.frame(k),
                 pivot=an.track.pivot_W[k].copy(),
+                window=_window(an.track, k),
                 T_est=None if st.T_before is None else np.asarray(st.T_before),
                 est_object=st.object_name,
                 pipeline_noreorient=st.grasp["id"],
@@ -137,6 +145,76 @@ def prepare(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
         out.append(entry)
     f.write_bytes(pickle.dumps(out))
     return out
+
+
+#: Frames kept on each side of the grasp frame for the hand variants of :func:`hand_at`.
+WINDOW = 60
+
+
+def _window(track, k: int) -> dict:
+    lo, hi = max(0, k - WINDOW), min(track.n, k + WINDOW + 1)
+    return {
+        "k": k - lo,
+        "t": track.t[lo:hi].copy(),
+        "glove": None if track.glove_rad is None else track.glove_rad[lo:hi].copy(),
+        "T": track.T_W_Hs[lo:hi].copy(),
+        "pivot": track.pivot_W[lo:hi].copy(),
+        "valid": track.frame_valid[lo:hi].copy(),
+        "model": track.model,
+    }
+
+
+def _chordal_mean(R: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(R.sum(axis=0))
+    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+
+
+def hand_at(entry: dict, mode: str):
+    """(segments, pivot) of the measured hand at the grasp for a hand variant ``mode``.
+
+    ``"frame"``: the grasp frame alone; ``"c<ms>"``: glove and pose averaged over the grasp
+    frame ± ms; ``"f<ms>"``: both averaged over [grasp, grasp + ms]; ``"g<ms>p<ms>"``: the glove
+    averaged (median) over [grasp, grasp + ms] and the pose over ± the second ms.
+    """
+    w = entry["window"]
+    if mode == "frame":
+        return entry["seg_meas"], entry["pivot"]
+    dt = float(np.median(np.diff(w["t"])))
+    k, n = w["k"], len(w["t"])
+
+    def rng(a_s: float, b_s: float) -> np.ndarray:
+        lo, hi = max(0, k + int(round(a_s / dt))), min(n, k + int(round(b_s / dt)) + 1)
+        idx = np.arange(lo, hi)
+        return idx[w["valid"][idx]]
+
+    import re as _re
+
+    if mode[0] == "c":
+        ms = float(mode[1:]) / 1000
+        gi = pi = rng(-ms, ms)
+        stat = np.mean
+    elif mode[0] == "f":
+        ms = float(mode[1:]) / 1000
+        gi = pi = rng(0.0, ms)
+        stat = np.mean
+    else:
+        m = _re.fullmatch(r"g(\d+)p(\d+)(m?)", mode)
+        gms, pms = float(m.group(1)) / 1000, float(m.group(2)) / 1000
+        gi, pi = rng(0.0, gms), rng(-pms, pms)
+        stat = np.median if m.group(3) else np.mean
+    T = np.eye(4)
+    T[:3, :3] = _chordal_mean(w["T"][pi, :3, :3])
+    T[:3, 3] = w["T"][pi, :3, 3].mean(axis=0)
+    glove = stat(w["glove"][gi], axis=0)[None]
+    _, seg = segments_from_glove(glove, T[None], w["model"])
+    return seg, w["pivot"][pi].mean(axis=0)
+
+
+def _use_hand(entry: dict, mode: str) -> None:
+    """Replace the entry's measured hand by the variant ``mode`` (see :func:`hand_at`)."""
+    if entry.get("found"):
+        entry["seg_meas"], entry["pivot"] = hand_at(entry, mode)
+    entry["hand"] = mode
 
 
 def _all_distances(seg, pivot: np.ndarray, points: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -171,7 +249,7 @@ def distance_table(entry: dict, cache: pathlib.Path, which: str = "est") -> np.n
         return None
     if which == "est" and entry.get("est_object") != entry["object"]:
         return None
-    f = cache / f"{entry['bundle']}-{which}.npy"
+    f = cache / f"{entry['bundle']}-{which}-{entry.get('hand', 'frame')}.npy"
     if f.exists():
         return np.load(f)
     obj = _world(entry["mesh_points"], T)
@@ -300,7 +378,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cached", action="store_true", help="only recordings already prepared")
     ap.add_argument("--grid", action="store_true", help="grid over the search parameters")
     ap.add_argument("--part", default=None, help="i/n: only prepare every n-th recording")
+    ap.add_argument("--margin", type=float, default=0.0, help="simulator label margin, m")
+    ap.add_argument("--hand", default="c100", help="measured-hand variant (see hand_at)")
     args = ap.parse_args(argv)
+    MARGIN[0] = args.margin
     if "-" in args.seeds:
         lo, hi = (int(x) for x in args.seeds.split("-"))
         seeds = list(range(lo, hi + 1))
@@ -322,6 +403,7 @@ def main(argv=None) -> int:
         for sd, sc in jobs[i::n]:
             try:
                 for e in prepare(ensure_bundle(root, sc, sd), cache):
+                    _use_hand(e, args.hand)
                     distance_table(e, cache, "est")
                     distance_table(e, cache, "true")
             except Exception as exc:  # a scenario that cannot be simulated is reported
@@ -333,7 +415,9 @@ def main(argv=None) -> int:
         if True:
             try:
                 b = ensure_bundle(root, sc, sd)
-                entries += prepare(b, cache)
+                for e in prepare(b, cache):
+                    _use_hand(e, args.hand)
+                    entries.append(e)
             except Exception as exc:  # a scenario that cannot be simulated is reported
                 print(f"skip {sc}-{sd}: {exc!r}", file=sys.stderr)
     print(f"{len(entries)} grasps from {len(seeds)} seeds x {len(scenarios)} scenarios "
@@ -394,6 +478,23 @@ def main(argv=None) -> int:
     if args.diagnose:
         diagnose(entries, cache, args.diagnose.split(","), cands)
     print(f"({time.perf_counter() - t0:.0f} s)\n")
+    # A truth label is 'stable' when the true geometry gives it at 7 and 13 mm contact
+    # tolerance too: a grasp on a threshold has no label noise can be expected to keep.
+    stable = {}
+    for e in entries:
+        obj_true = _world(e["mesh_points"], e["T_true"])
+        labs = {label_at(e["seg_true"], obj_true, tol)[0].id for tol in (0.007, 0.01, 0.013)}
+        stable[id(e)] = labs == {e["leaf"]}
+    n_st = sum(stable.values())
+    print(f"stable truth labels: {n_st} of {len(entries)}")
+    for e in entries:
+        if not stable[id(e)]:
+            print(f"    unstable: {e['bundle']}")
+    for name, rows in results.items():
+        srows = [r for r in rows if stable[id(r[0])]]
+        if srows:
+            ok = sum(r[0]["leaf"] == r[1] for r in srows)
+            print(f"  on stable: {name}: leaf {100 * ok / len(srows):.1f} % (n = {len(srows)})")
     for name, rows in results.items():
         pairs = [(r[0]["leaf"], r[1]) for r in rows]
         classes = [(_class(r[0]["leaf"]), _class(r[1]) if r[1] in LEAF_SET else "x") for r in rows]
