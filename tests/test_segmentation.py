@@ -328,6 +328,28 @@ def test_segment_arrays_on_analytic_profiles():
     assert seg3.n == 1 and abs(seg3.subtasks[0].grasp_time - 2.0) <= 0.05
 
 
+def test_grasp_frame_comes_before_the_lift():
+    # Held from 2.0 s, the hand lifts from 2.3 s; the fingers settle most (least finger motion)
+    # at 2.8 s, during the lift. Pass 2 sets the hand against the object where it stood, so the
+    # grasp frame must come before the hand has travelled 1 cm.
+    t = np.arange(0, 8, 0.01)
+    a = min_jerk_keyframes(t, [0, 0.8, 1.4, 2.0, 5.0, 5.6, 8], [20, 20, 40, 10, 10, 35, 35])[:, 0]
+    x = min_jerk_keyframes(
+        t, [0, 0.8, 2.0, 2.3, 4.0, 5.2, 6.5, 8], [0, 0, 0.4, 0.4, 0.7, 0.7, 0.3, 0.3]
+    )
+    speed = np.abs(np.gradient(x[:, 0], t))
+    motion = np.abs(t - 2.8) + 0.01
+    seg = segment_arrays(t, a * 1e-4, speed, motion)
+    s = seg.subtasks[0]
+    assert abs(s.grasp_time - 2.0) <= 0.05
+    k = s.grasp_frame_index
+    assert s.grasp_index <= k and t[k] < 2.6
+    assert abs(x[k, 0] - x[s.grasp_index, 0]) <= 0.01
+    wide = SegmentationConfig(grasp_frame_max_travel_m=1.0)
+    assert abs(t[segment_arrays(t, a * 1e-4, speed, motion, wide).subtasks[0].grasp_frame_index]
+               - 2.8) < 0.02  # fmt: skip
+
+
 def test_short_hold_is_a_grasp_unless_min_manipulation_is_set():
     # Changed expectation: the fingers close at a stop and reopen 0.2 s later, then the hand
     # departs. A squeeze held for a moment is a grasp (the pillow recording's 21 cycles are

@@ -98,7 +98,11 @@ class SegmentationConfig:
     min_phase_s : float
         Rule 5: shorter manipulation or pregrasp phases are dropped or merged, s.
     grasp_frame_window_s : float
-        The grasp frame is the frame of least finger motion in this time after the grasp, s.
+        The grasp frame is the frame of least finger motion in this time after the grasp, s...
+    grasp_frame_max_travel_m : float
+        [ours] ... before the hand has travelled this far from where it grasped, m: Pass 2
+        sets the hand against the object where it stood, so the frame must come before the
+        lift (within the window the object may already be on its way).
     area_smoothing_s : float
         [ours] Savitzky–Golay window of the area and its rate, s.
     run_rate_threshold : float
@@ -169,6 +173,7 @@ class SegmentationConfig:
     release_area_rise: float = 0.10
     min_phase_s: float = 0.3
     grasp_frame_window_s: float = 1.0
+    grasp_frame_max_travel_m: float = 0.01
     area_smoothing_s: float = 0.3
     run_rate_threshold: float = 0.2
     run_merge_gap_s: float = 0.2
@@ -211,6 +216,7 @@ class SegmentationConfig:
             "release_area_rise",
             "min_phase_s",
             "grasp_frame_window_s",
+            "grasp_frame_max_travel_m",
             "area_smoothing_s",
             "run_rate_threshold",
             "hold_reference_s",
@@ -519,6 +525,9 @@ def _release_area_only(sig: _Signals, i_g: int) -> tuple[int | None, int]:
 def _grasp_frame(sig: _Signals, i_g: int, i_r: int | None) -> int:
     k = int(round(sig.cfg.grasp_frame_window_s / sig.dt))
     hi = min(i_g + k, sig.n - 1 if i_r is None else i_r)
+    gone = np.flatnonzero(sig.path[i_g : hi + 1] - sig.path[i_g] > sig.cfg.grasp_frame_max_travel_m)
+    if gone.size:
+        hi = i_g + max(int(gone[0]) - 1, 0)
     motion = sig.finger_motion if sig.finger_motion is not None else np.abs(sig.r)
     return i_g + int(np.argmin(motion[i_g : hi + 1]))
 
