@@ -345,3 +345,24 @@ def test_pools_store_and_gather():
     assert lens.tolist() == [1, 3, 0, 20000]
     assert idx[:4].tolist() == [4, 7, 8, 9] and np.array_equal(idx[4:], np.arange(20000))
     assert pools.k[3] == 2 and pools.band[0] == 0.3 and pools.band[2] == -np.inf
+
+
+def test_a_touched_object_draws_the_nearest_segments_in():
+    # The hand lifted 2.5 cm off the cylinder: nothing is within cost_radius, so without
+    # evidence of contact the hand stays; told the object moved with it (touched), the
+    # segments nearest the object are drawn to it, exactly as the brute force does.
+    segs = _hand()
+    P = _cylinder()
+    pivot = np.zeros(3)
+    away = segs.transformed(make_transform(np.eye(3), [0.0, 0.0, 0.025]))
+    plain = reorient(away, pivot, P)
+    assert plain.candidate_index == 0 and any("not re-oriented" in w for w in plain.warnings)
+    res = reorient(away, pivot, P, touched=True)
+    _assert_same(res, reorient_brute_force(away, pivot, P, touched=True))
+    assert any("moved with the hand" in w for w in res.warnings)
+    assert res.candidate_index != 0 and res.cost_after < res.cost_before
+    assert res.distance_after.min() < away_min(away, P) - 0.005
+
+
+def away_min(segs, P):
+    return float(segment_surface_distances(segs, P)[0].min())

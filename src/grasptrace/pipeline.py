@@ -254,12 +254,20 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
             f"subtask {st.index}: 3DTM did not converge for {choice.name!r}; its pose before"
             " the task is uncertain"
         )
-    return choice.name, choice.result.T_W_O, {"method": "3DTM", **_region_report(choice.result)}
+    report = {
+        "method": "3DTM",
+        "from_taken_region": own is not None,
+        **_region_report(choice.result),
+    }
+    return choice.name, choice.result.T_W_O, report
 
 
 def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.ndarray,
-           config: Config, sw: list):  # fmt: skip
-    """Pass 2 at the grasp frame: (grasp block, T_W_correction, contact web or None)."""
+           config: Config, sw: list, touched: bool = False):  # fmt: skip
+    """Pass 2 at the grasp frame: (grasp block, T_W_correction, contact web or None).
+
+    ``touched``: the object was taken from where it stood (a taken region), so the hand
+    touched it (see :func:`grasptrace.search.reorient`)."""
     k = st.grasp_frame_index
     grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
     obj_W = _world_points(model, T_before)
@@ -276,7 +284,7 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
     T_corr = np.eye(4)
     reo = None
     if config.grasp.reorient:
-        reo = reorient(seg_k, pivot, obj_W.points, config.search)
+        reo = reorient(seg_k, pivot, obj_W.points, config.search, touched)
         T_corr = reo.T_W_correction
         sw += list(reo.warnings)
     seg_c = seg_k.transformed(T_corr)
@@ -390,7 +398,10 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         # ---- Pass 2: the grasp
         grasp, T_corr, web = {"id": "none", "class": None, "name": "no grasp"}, np.eye(4), None
         if T_before is not None:
-            grasp, T_corr, web = _grasp(st, track, scene.models[name], name, T_before, config, sw)
+            touched = bool(loc_report and loc_report.get("from_taken_region"))
+            grasp, T_corr, web = _grasp(
+                st, track, scene.models[name], name, T_before, config, sw, touched
+            )
         lap("grasp")
         # ---- Pass 3: propagate the correction, move the object with the hand
         motion = T_pred = None

@@ -561,7 +561,9 @@ def _result(prob, j, d_before, d_after, S, cost_b, cost_a, feasible, n_feasible,
     )
 
 
-def _prologue(prob: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], bool]:
+def _prologue(
+    prob: _Problem, touched: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], bool]:
     """Measured-pose distances and their points, cost segments, warnings, and whether to stop
     at the identity."""
     dist0 = prob.candidate_distances(0)
@@ -578,6 +580,16 @@ def _prologue(prob: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[
     if not prob.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")
         return d0, arg0, S, warnings, True
+    if not S.any() and touched:
+        # [ours] The object moved with the hand, so the hand touched it: the segments nearest
+        # it (within cost_radius of the nearest) are drawn to it.
+        near = float(np.min(d0[prob.valid]))
+        S = prob.valid & (d0 <= near + prob.config.cost_radius)
+        warnings.append(
+            f"no hand segment is within {prob.config.cost_radius} m of the object in the "
+            f"measured pose (nearest {near:.4f} m), but the object moved with the hand: the "
+            "nearest segments were drawn to it"
+        )
     if not S.any():
         warnings.append(
             f"no hand segment is within {prob.config.cost_radius} m of the object in the "
@@ -599,6 +611,7 @@ def reorient(
     pivot_W: np.ndarray,
     object_points_W: np.ndarray,
     config: SearchConfig = SearchConfig(),
+    touched: bool = False,
 ) -> Reorientation:
     """Re-orient the measured hand about the pivot so that it does not penetrate the object.
 
@@ -611,17 +624,22 @@ def reorient(
     object_points_W : (m, 3) float
         Object surface points in W, metres, m >= 1.
     config : SearchConfig
+    touched : bool
+        The hand is known to touch the object (it moved with the hand): when no segment is
+        within ``cost_radius`` in the measured pose, the segments within ``cost_radius`` of the
+        nearest one enter the cost instead [ours].
 
     Returns
     -------
     Reorientation
         The identity, with a warning, when no segment is within ``cost_radius`` of the object
-        in the measured pose (the caller then reports grasp ``none``) or no segment is valid.
+        in the measured pose (the caller then reports grasp ``none``) and ``touched`` is
+        False, or no segment is valid.
         Invalid segments (missing keypoints) are left out of both the penetration test and the
         cost, with a warning.
     """
     prob = _Problem(segments, pivot_W, object_points_W, config)
-    d0, arg0, S, warnings, stop = _prologue(prob)
+    d0, arg0, S, warnings, stop = _prologue(prob, touched)
     if stop:
         return _identity_result(prob, d0, warnings)
     cands, N, max_pen, valid = prob.cands, prob.N, config.max_penetration, prob.valid
@@ -822,6 +840,7 @@ def reorient_brute_force(
     pivot_W: np.ndarray,
     object_points_W: np.ndarray,
     config: SearchConfig = SearchConfig(),
+    touched: bool = False,
 ) -> Reorientation:
     """The same search as :func:`reorient`, as a plain loop over candidates and all points.
 
@@ -829,7 +848,7 @@ def reorient_brute_force(
     of times slower than :func:`reorient`); for tests and benchmarks.
     """
     prob = _Problem(segments, pivot_W, object_points_W, config)
-    d0, _, S, warnings, stop = _prologue(prob)
+    d0, _, S, warnings, stop = _prologue(prob, touched)
     if stop:
         return _identity_result(prob, d0, warnings)
     dmin = np.empty((prob.N, 16))
