@@ -436,9 +436,14 @@ def main(argv=None) -> int:
     total = sum(len(v) for v in plan.values())
     done = 0
     skipped: list[str] = []
+    part_i, part_n = (int(x) for x in (args.part or "0/1").split("/"))
+    position = -1
     for group, items in plan.items():
         results[group] = []
         for scenario, s0 in items:
+            position += 1
+            if args.simulate_only and position % part_n != part_i:
+                continue
             overrides = {
                 "leaves": {"bias_deg": (3.0, 12.0), "label_margin_m": args.leaf_margin},
                 "leaves-m0": {"bias_deg": (3.0, 12.0)},

@@ -178,6 +178,7 @@ def hand_at(entry: dict, mode: str):
     """
     w = entry["window"]
     if mode == "frame":
+        entry["T_W_H_avg"] = entry["T_W_H_meas"]
         return entry["seg_meas"], entry["pivot"]
     dt = float(np.median(np.diff(w["t"])))
     k, n = w["k"], len(w["t"])
@@ -207,11 +208,22 @@ def hand_at(entry: dict, mode: str):
     T[:3, 3] = w["T"][pi, :3, 3].mean(axis=0)
     glove = stat(w["glove"][gi], axis=0)[None]
     _, seg = segments_from_glove(glove, T[None], w["model"])
+    entry["T_W_H_avg"] = T
     return seg, w["pivot"][pi].mean(axis=0)
 
 
-def _use_hand(entry: dict, mode: str) -> None:
+def _use_hand(entry: dict, mode: str, root: pathlib.Path | None = None) -> None:
     """Replace the entry's measured hand by the variant ``mode`` (see :func:`hand_at`)."""
+    if root is not None and "moved" not in entry:
+        truth = json.loads((root / entry["bundle"] / "truth.json").read_text())
+        ts = truth["subtasks"][0]
+        after = ts.get("T_world_object_after")
+        entry["moved"] = after is not None and bool(
+            np.linalg.norm(
+                np.asarray(after)[:3, 3] - np.asarray(ts["T_world_object_before"])[:3, 3]
+            )
+            > 0.01
+        )
     if entry.get("found"):
         entry["seg_meas"], entry["pivot"] = hand_at(entry, mode)
     entry["hand"] = mode
@@ -293,9 +305,11 @@ class Variant:
     two_sided: bool = False  # attraction |d_s| instead of max(d_s, 0) (penalizes depth too)
     max_deg: float = 60.0  # largest rotation searched, degrees
     angle_weight: float = 0.0  # m per rad of rotation added to the cost (a small-error prior)
+    pen_distal: float | None = None  # the distal segments' own penetration bound (soft pads)
+    require_contact: bool = False  # an object that moved was touched: draw the nearest in
 
 
-def choose(D: np.ndarray, v: Variant, angle: np.ndarray) -> int:
+def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) -> int:
     """The candidate index the variant picks (ties: smaller angle, then lower index)."""
     if not v.search:
         return 0
@@ -303,6 +317,8 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray) -> int:
     d0 = D[0]
     valid = np.isfinite(d0)
     S = valid & (d0 <= v.cost_radius)
+    if not S.any() and v.require_contact and moved and d0[valid].min() < 0.05:
+        S = valid & (d0 <= d0[valid].min() + v.cost_radius)
     if not S.any():
         return 0
     Dv = np.where(valid[None], D, 0.0)
@@ -317,7 +333,13 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray) -> int:
     cost = cost + v.angle_weight * angle
     pen = np.maximum(0.0, -np.min(np.where(valid[None], D, np.inf), axis=1))
     inside = angle <= np.radians(v.max_deg) + 1e-9
-    feasible = (pen <= v.max_penetration) & inside
+    if v.pen_distal is None:
+        feasible = (pen <= v.max_penetration) & inside
+    else:
+        bound = np.full(16, v.max_penetration)
+        bound[[3, 6, 9, 12, 15]] = v.pen_distal
+        feasible = np.all(np.where(valid[None], D, np.inf) >= -bound, axis=1) & inside
+        pen = np.maximum(0.0, np.max(np.where(valid[None], -D - bound, -np.inf), axis=1))
     if not feasible.any():
         values, mask = pen, inside
     else:
@@ -378,6 +400,11 @@ def main(argv=None) -> int:
     ap.add_argument("--cached", action="store_true", help="only recordings already prepared")
     ap.add_argument("--grid", action="store_true", help="grid over the search parameters")
     ap.add_argument("--part", default=None, help="i/n: only prepare every n-th recording")
+    ap.add_argument(
+        "--oracle",
+        action="store_true",
+        help="label at the true correction rotation and explain the search's choice",
+    )
     ap.add_argument("--margin", type=float, default=0.0, help="simulator label margin, m")
     ap.add_argument("--hand", default="c100", help="measured-hand variant (see hand_at)")
     args = ap.parse_args(argv)
@@ -416,7 +443,7 @@ def main(argv=None) -> int:
             try:
                 b = ensure_bundle(root, sc, sd)
                 for e in prepare(b, cache):
-                    _use_hand(e, args.hand)
+                    _use_hand(e, args.hand, root)
                     entries.append(e)
             except Exception as exc:  # a scenario that cannot be simulated is reported
                 print(f"skip {sc}-{sd}: {exc!r}", file=sys.stderr)
@@ -453,7 +480,7 @@ def main(argv=None) -> int:
             if D is None:
                 results[name].append((e, "object not localized", float("nan")))
                 continue
-            j = choose(D, v, cands.angle)
+            j = choose(D, v, cands.angle, e.get("moved", False))
             seg = rotated(e["seg_meas"], e["pivot"], cands.R[j])
             lab, _ = label_at(seg, obj_est, v.contact_tolerance)
             results[name].append((e, lab.id, float(np.degrees(cands.angle[j]))))
@@ -475,6 +502,8 @@ def main(argv=None) -> int:
     if args.grid:
         grid(entries, cache, cands)
         return 0
+    if args.oracle:
+        oracle(entries, cache, root, cands, VARIANTS[BEST])
     if args.diagnose:
         diagnose(entries, cache, args.diagnose.split(","), cands)
     print(f"({time.perf_counter() - t0:.0f} s)\n")
@@ -622,6 +651,46 @@ def diagnose(entries: list[dict], cache: pathlib.Path, names: list[str], cands) 
             print(f"   {cells}  {name} {ang:.1f} deg -> {lab}")
 
 
+def oracle(entries: list[dict], cache: pathlib.Path, root: pathlib.Path, cands, v) -> None:
+    """Labels at the true correction (exact, and the nearest of the 4,161 candidates) on the
+    localized object, and, per grasp the search gets wrong, why it preferred its choice."""
+    from scipy.spatial.transform import Rotation
+
+    rows = []
+    for e in entries:
+        D = distance_table(e, cache, "est")
+        if D is None:
+            continue
+        truth = json.loads((root / e["bundle"] / "truth.json").read_text())
+        T_true = np.asarray(truth["subtasks"][0]["T_world_hand_grasp"])
+        R_corr = T_true[:3, :3] @ e["T_W_H_avg"][:3, :3].T
+        err = Rotation.from_matrix(np.einsum("nji,jk->nik", cands.R, R_corr)).magnitude()
+        j_or = int(np.argmin(err))
+        obj = _world(e["mesh_points"], e["T_est"])
+        lab_exact = label_at(rotated(e["seg_meas"], e["pivot"], R_corr), obj)[0].id
+        lab_or = label_at(rotated(e["seg_meas"], e["pivot"], cands.R[j_or]), obj)[0].id
+        j = choose(D, v, cands.angle)
+        lab = label_at(rotated(e["seg_meas"], e["pivot"], cands.R[j]), obj)[0].id
+        w = np.asarray(SEGMENT_WEIGHTS, dtype=float)
+        d0 = D[0]
+        S = np.isfinite(d0) & (d0 <= v.cost_radius)
+        cost = np.sum(np.where(S[None], w * np.maximum(np.where(np.isfinite(D), D, 0), 0), 0), 1)
+        pen = np.maximum(0.0, -np.min(np.where(np.isfinite(D), D, np.inf), axis=1))
+        rows.append((e, lab_exact, lab_or, lab, j, j_or, cost, pen, np.degrees(err[j_or]),
+                     np.degrees(Rotation.from_matrix(R_corr).magnitude())))  # fmt: skip
+    n = len(rows)
+    for k, name in ((1, "exact true correction"), (2, "nearest candidate"), (3, "search")):
+        ok = sum(r[k] == r[0]["leaf"] for r in rows)
+        print(f"oracle: {name}: leaf {100 * ok / n:.1f} % (n = {n})")
+    print("grasps the search gets wrong while the nearest candidate is right:")
+    for e, _, lab_or, lab, j, j_or, cost, pen, gap, mag in rows:
+        if lab != e["leaf"] and lab_or == e["leaf"]:
+            print(f"  {e['bundle']}: true correction {mag:.1f} deg (candidate {gap:.1f} deg off)"
+                  f"; candidate cost {cost[j_or] * 1000:.1f} pen {pen[j_or] * 1000:.1f} mm; "
+                  f"chosen {np.degrees(cands.angle[j]):.1f} deg cost {cost[j] * 1000:.1f} pen "
+                  f"{pen[j] * 1000:.1f} mm -> {lab}")  # fmt: skip
+
+
 def grid(entries: list[dict], cache: pathlib.Path, cands) -> None:
     """Leaf and class accuracy over a grid of search parameters (localized object)."""
     import itertools
@@ -631,15 +700,16 @@ def grid(entries: list[dict], cache: pathlib.Path, cands) -> None:
     objs = {e["bundle"]: _world(e["mesh_points"], e["T_est"]) for e in usable}
     print(f"grid over {len(usable)} grasps with the grasped object localized")
     memo: dict = {}
-    for pen, rad, mdeg, far, tol in itertools.product(
-        (0.001, 0.002, 0.003, 0.005), (0.005, 0.01, 0.015, 0.02), (15.0, 25.0, 60.0),
-        (0.0, 1.0), (0.01,),
+    for pen, pd, rad, mdeg, aw, rc in itertools.product(
+        (0.001,), (None,), (0.01,), (15.0, 20.0, 30.0, 60.0), (0.0, 0.02, 0.05, 0.1, 0.2),
+        (False, True),
     ):  # fmt: skip
-        v = Variant(max_penetration=pen, cost_radius=rad, max_deg=mdeg, far_weight=far,
-                    contact_tolerance=tol)  # fmt: skip
+        v = Variant(max_penetration=pen, cost_radius=rad, max_deg=mdeg, angle_weight=aw,
+                    pen_distal=pd, require_contact=rc)  # fmt: skip
+        tol = v.contact_tolerance
         ok = cls = 0
         for e in usable:
-            j = choose(tables[e["bundle"]], v, cands.angle)
+            j = choose(tables[e["bundle"]], v, cands.angle, e.get("moved", False))
             key = (e["bundle"], j, tol)
             if key not in memo:
                 seg = rotated(e["seg_meas"], e["pivot"], cands.R[j])
@@ -648,8 +718,8 @@ def grid(entries: list[dict], cache: pathlib.Path, cands) -> None:
             ok += got == e["leaf"]
             cls += _class(got) == _class(e["leaf"])
         n = len(usable)
-        print(f"  pen {pen * 1000:.0f} mm, radius {rad * 1000:.0f} mm, max {mdeg:.0f} deg, "
-              f"far {far:.0f}, tol {tol * 1000:.0f} mm: leaf {100 * ok / n:.1f} %, "
+        print(f"  pen {pen * 1000:.0f} mm, distal {pd}, radius {rad * 1000:.0f} mm, max "
+              f"{mdeg:.0f} deg, angle weight {aw}, contact {rc}: leaf {100 * ok / n:.1f} %, "
               f"class {100 * cls / n:.1f} %")  # fmt: skip
 
 
@@ -682,6 +752,9 @@ VARIANTS: dict[str, Variant] = {
     "paper far1": Variant(far_weight=1.0),
     "r10 two-sided": Variant(cost_radius=0.01, two_sided=True),
     "r05": Variant(cost_radius=0.005),
+    "r10 contact": Variant(cost_radius=0.01, require_contact=True),
+    "r10 contact max20": Variant(cost_radius=0.01, require_contact=True, max_deg=20.0),
+    "r10 contact aw05": Variant(cost_radius=0.01, require_contact=True, angle_weight=0.05),
     # Needs a change of search.py's cost (two-sided attraction, a small-rotation prior):
     "r10 two-sided angle0.1": Variant(cost_radius=0.01, two_sided=True, angle_weight=0.1),
 }
