@@ -305,15 +305,19 @@ def test_monte_carlo_accuracy():
     assert np.percentile(errors, 90) <= 0.3
 
 
-def test_segment_arrays_on_analytic_profiles():
-    # Area closes from 40 to 10 cm² ending at 2.0 s while the hand stops at 2.0 s; it is held
-    # while the hand transports (3-4 s), opens from 5.0 s, then the hand departs.
+def _pick_profiles(t_lift: float = 3.0):
+    """Area closing from 40 to 10 cm² by 2.0 s as the hand stops there; held while the hand
+    transports (from ``t_lift`` to 4 s); opening from 5.0 s, then the hand departs."""
     t = np.arange(0, 8, 0.01)
     a = min_jerk_keyframes(t, [0, 0.8, 1.4, 2.0, 5.0, 5.6, 8], [20, 20, 40, 10, 10, 35, 35])[:, 0]
     x = min_jerk_keyframes(
-        t, [0, 0.8, 2.0, 3.0, 4.0, 5.2, 6.5, 8], [0, 0, 0.4, 0.4, 0.7, 0.7, 0.3, 0.3]
+        t, [0, 0.8, 2.0, t_lift, 4.0, 5.2, 6.5, 8], [0, 0, 0.4, 0.4, 0.7, 0.7, 0.3, 0.3]
     )
-    speed = np.abs(np.gradient(x[:, 0], t))
+    return t, a, x, np.abs(np.gradient(x[:, 0], t))
+
+
+def test_segment_arrays_on_analytic_profiles():
+    t, a, _, speed = _pick_profiles()
     seg = segment_arrays(t, a * 1e-4, speed)
     assert seg.n == 1
     s = seg.subtasks[0]
@@ -332,12 +336,7 @@ def test_grasp_frame_comes_before_the_lift():
     # Held from 2.0 s, the hand lifts from 2.3 s; the fingers settle most (least finger motion)
     # at 2.8 s, during the lift. Pass 2 sets the hand against the object where it stood, so the
     # grasp frame must come before the hand has travelled 1 cm.
-    t = np.arange(0, 8, 0.01)
-    a = min_jerk_keyframes(t, [0, 0.8, 1.4, 2.0, 5.0, 5.6, 8], [20, 20, 40, 10, 10, 35, 35])[:, 0]
-    x = min_jerk_keyframes(
-        t, [0, 0.8, 2.0, 2.3, 4.0, 5.2, 6.5, 8], [0, 0, 0.4, 0.4, 0.7, 0.7, 0.3, 0.3]
-    )
-    speed = np.abs(np.gradient(x[:, 0], t))
+    t, a, x, speed = _pick_profiles(t_lift=2.3)
     motion = np.abs(t - 2.8) + 0.01
     seg = segment_arrays(t, a * 1e-4, speed, motion)
     s = seg.subtasks[0]
