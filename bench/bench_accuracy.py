@@ -398,6 +398,12 @@ def main(argv=None) -> int:
         help="label margin of the leaf suite's grasps, m (simulator label_margin_m)",
     )
     ap.add_argument(
+        "--part",
+        default=None,
+        help="i/n with --simulate-only: simulate every n-th recording from the i-th "
+        "(run n processes to use n cores)",
+    )
+    ap.add_argument(
         "--no-margin-too",
         action="store_true",
         help="also run the leaf suite with margin 0 (grasps on thresholds)",
