@@ -419,8 +419,8 @@ def main(argv=None) -> int:
     seed = args.seed
     for i in range(args.n):
         plan["mixed"].append(
-            # even places cycle through the paper's tasks and the N-task, odd ones the leaves
-            (mixed[(i // 2) % len(mixed)] if i % 2 == 0 else leaves[i % len(leaves)], seed)
+            # even places cycle through the paper's tasks and the N-task, odd ones all leaves
+            (mixed[(i // 2) % len(mixed)] if i % 2 == 0 else leaves[(i // 2) % len(leaves)], seed)
         )
         seed += 1
     for name in ("paper-cylinder", "paper-stick"):
