@@ -460,12 +460,11 @@ def main(argv=None) -> int:
             # A leaf whose grasp cannot be synthesized for a seed takes a spare seed, so that
             # every leaf has --leaf-n recordings.
             spares = [s0 + 1_000_000 * k for k in range(4 if group.startswith("leaves") else 1)]
-            path = None
-            for s in spares:
+            done_already = [work / f"{scenario}-{s}{suffix}" for s in spares]
+            done_already = [c for c in done_already if (c / "recording.toml").exists()]
+            path = done_already[0] if done_already else None
+            for s in spares if path is None else ():
                 cand = work / f"{scenario}-{s}{suffix}"
-                if (cand / "recording.toml").exists():
-                    path = cand
-                    break
                 try:
                     with time_limit(args.sim_timeout):
                         simulate(scenario, cand, seed=s, overwrite=cand.exists(), **overrides)
