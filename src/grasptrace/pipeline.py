@@ -230,7 +230,12 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
             )
             if gone.sum() >= config.registration.min_correspondences:
                 own = scene.before.points_W[gone]
-                others = scene.before.points_W[~gone]  # may hide parts of the object
+                # What stayed near the object may hide parts of it (a holder): occluders.
+                reach = max(float(np.linalg.norm(m.points - m.points.mean(axis=0), axis=1).max())
+                            for m in scene.models.values()) + 0.05  # fmt: skip
+                pts = scene.before.points_W
+                near = np.linalg.norm(pts - scene.regions[i].centroid_W, axis=1) <= 2 * reach
+                others = pts[~gone & near]
     if gross is None:
         # [ours] no difference region: the object is where the hand grasped it
         gross = hand_at_grasp - scene.plane.normal * float(
