@@ -271,8 +271,8 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
            config: Config, sw: list, touched: bool = False):  # fmt: skip
     """Pass 2 at the grasp frame: (grasp block, T_W_correction, contact web or None).
 
-    ``touched``: the object was taken from where it stood (a taken region), so the hand
-    touched it (see :func:`grasptrace.search.reorient`)."""
+    ``touched``: the object was fitted to the points that vanished over a taken region (it
+    moved), so the hand touched it (see :func:`grasptrace.search.reorient`)."""
     k = st.grasp_frame_index
     grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
     obj_W = _world_points(model, T_before)
