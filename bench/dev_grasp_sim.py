@@ -30,6 +30,7 @@ import collections
 import json
 import pathlib
 import pickle
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -188,8 +189,6 @@ def hand_at(entry: dict, mode: str):
         idx = np.arange(lo, hi)
         return idx[w["valid"][idx]]
 
-    import re as _re
-
     if mode[0] == "c":
         ms = float(mode[1:]) / 1000
         gi = pi = rng(-ms, ms)
@@ -199,7 +198,7 @@ def hand_at(entry: dict, mode: str):
         gi = pi = rng(0.0, ms)
         stat = np.mean
     else:
-        m = _re.fullmatch(r"g(\d+)p(\d+)(m?)", mode)
+        m = re.fullmatch(r"g(\d+)p(\d+)(m?)", mode)
         gms, pms = float(m.group(1)) / 1000, float(m.group(2)) / 1000
         gi, pi = rng(0.0, gms), rng(-pms, pms)
         stat = np.median if m.group(3) else np.mean

@@ -260,3 +260,20 @@ def test_determinism_and_overrides(tmp_path):
         simulate("paper-cylinder", tmp_path / "d", seed=0, glove_noise=2.0)
     with pytest.raises(SimulationError, match="unknown scenario"):
         simulate("paper-nothing", tmp_path / "e")
+
+
+@pytest.mark.parametrize("scenario", ["grasp-volar.spherical", "paper-cylinder", "ntask"])
+def test_label_margin_override_reaches_grasp_synthesis(tmp_path, monkeypatch, scenario):
+    from grasptrace.simulate import scenarios
+
+    seen = []
+    real = scenarios.synthesize_grasp
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("label_margin", 0.0))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scenarios, "synthesize_grasp", spy)
+    # (seed 3: with the margin, the N-task's disc grasp of seed 2 cannot be built)
+    simulate(scenario, tmp_path / "m", seed=3, label_margin_m=0.002, **SMALL)
+    assert seen and all(m == 0.002 for m in seen)

@@ -571,9 +571,43 @@ def register(
     cfg = config or RegistrationConfig()
     if not isinstance(model, OrientedPoints):
         raise GrasptraceError(f"model: expected OrientedPoints, found {type(model).__name__}")
+    starts = _fit_starts(model, scene_points_W, T_W_O_init, camera_center_W, cfg, occluders_W)
+    # Accepted fits first; among the rest the same key decides.
+    best = int(np.lexsort((starts.key, ~starts.accepted))[0])
+    return _result(starts, best, cfg)
+
+
+@dataclass(frozen=True)
+class _Starts:
+    """The fits from every start, their scores, selection keys and acceptance."""
+
+    fits: list
+    scores: list
+    key: np.ndarray
+    frac: np.ndarray
+    accepted: np.ndarray
+    warnings: tuple[str, ...]
+
+
+def _fit_starts(
+    model: OrientedPoints,
+    scene_points_W: np.ndarray,
+    T_W_O_init: np.ndarray,
+    camera_center_W: np.ndarray,
+    cfg: RegistrationConfig,
+    occluders_W: np.ndarray | None,
+) -> _Starts:
+    """3DTM from each start on one scene (trees and normals built once), scored."""
     scene, warnings = _check_scene(scene_points_W)
     camera = _check_vector(camera_center_W, "camera_center_W")
     inits = _check_poses(T_W_O_init)
+    occ = None
+    if occluders_W is not None:
+        o = np.asarray(occluders_W, dtype=float)
+        if o.ndim != 2 or o.shape[1] != 3:
+            raise GrasptraceError(f"occluders_W: expected an (m, 3) array, found {o.shape}")
+        o = o[np.all(np.isfinite(o), axis=1)]
+        occ = _Occluders(o, camera) if len(o) else None
     # Range points beyond the model's reach from every start (radius plus the widest
     # matching distance) can never be matched: drop them before building the trees.
     P, N = model.points, model.normals
@@ -585,13 +619,6 @@ def register(
     scene = scene[d2 <= reach * reach]  # may be empty: the fits then fail and say so
     tree, snormals = _scene_tree(scene, camera, cfg.normal_weight)
     fits = [_fit_one(P, N, tree, snormals, scene, camera, T0, cfg) for T0 in inits]
-    occ = None
-    if occluders_W is not None:
-        o = np.asarray(occluders_W, dtype=float)
-        if o.ndim != 2 or o.shape[1] != 3:
-            raise GrasptraceError(f"occluders_W: expected an (m, 3) array, found {o.shape}")
-        o = o[np.all(np.isfinite(o), axis=1)]
-        occ = _Occluders(o, camera) if len(o) else None
     scores = [_score(f.T, P, N, tree, snormals, scene, camera, cfg, occ) for f in fits]
     rms = np.array([np.inf if s.rms is None else s.rms for s in scores])
     frac = np.array([s.inlier_fraction for s in scores])
@@ -604,11 +631,13 @@ def register(
         key = cost
     else:
         key = np.array([s.rms_truncated for s in scores])
-    # Accepted fits first; among the rest the same key decides.
-    best = int(np.lexsort((key, ~accepted))[0])
-    fit, sc = fits[best], scores[best]
+    return _Starts(fits, scores, key, frac, accepted, warnings)
 
-    notes = list(warnings)
+
+def _result(starts: _Starts, best: int, cfg: RegistrationConfig) -> RegistrationResult:
+    """The RegistrationResult of start ``best``, with its notes."""
+    fit, sc = starts.fits[best], starts.scores[best]
+    notes = list(starts.warnings)
     if fit.failed is not None:
         notes.append(f"3DTM failed: {fit.failed}")
     elif not fit.level_converged:
@@ -638,8 +667,8 @@ def register(
         n_inliers=sc.n_inliers,
         initial_index=best,
         rms_truncated=sc.rms_truncated,
-        candidate_score=key,
-        candidate_inlier_fraction=frac,
+        candidate_score=starts.key,
+        candidate_inlier_fraction=starts.frac,
         warnings=tuple(notes),
     )
 
@@ -899,22 +928,19 @@ def _register_by_top(
     top_height: float,
     occluders_W: np.ndarray | None,
 ) -> RegistrationResult:
-    """3DTM from each start; among the accepted fits, those whose top comes nearest to
+    """3DTM from each start; among the converged fits, those whose top comes nearest to
     ``top_height`` (within ``cfg.top_height_slack``) compete on the selection key."""
     if not np.isfinite(top_height):
         raise GrasptraceError(f"top_height: expected a finite height in m, found {top_height}")
-    fits = [register(model, crop, T0, camera, cfg, occluders_W) for T0 in inits]  # three
-    key = np.array([float(f.candidate_score[0]) for f in fits])
-    frac = np.array([float(f.candidate_inlier_fraction[0]) for f in fits])
-    tops = np.array([(apply_transform(f.T_W_O, model.points) @ up).max() - height for f in fits])
+    starts = _fit_starts(model, crop, inits, camera, cfg, occluders_W)
+    fits = starts.fits
+    tops = np.array([(apply_transform(f.T, model.points) @ up).max() - height for f in fits])
     miss = np.abs(tops - top_height)
-    ok = np.array([f.converged for f in fits])
+    ok = starts.accepted & np.array([f.level_converged for f in fits])  # converged fits
     pool = ok if ok.any() else np.ones(len(fits), dtype=bool)
     pool &= miss <= miss[pool].min() + cfg.top_height_slack
-    best = int(np.flatnonzero(pool)[np.argmin(key[pool])])
-    fields = dict(fits[best].__dict__)
-    fields.update(initial_index=best, candidate_score=key, candidate_inlier_fraction=frac)
-    return RegistrationResult(**fields)
+    best = int(np.flatnonzero(pool)[np.argmin(starts.key[pool])])
+    return _result(starts, best, cfg)
 
 
 def _with_warnings(result: RegistrationResult, extra: tuple[str, ...]) -> RegistrationResult:
