@@ -229,6 +229,8 @@ def pct(values, q):
 def summarize(rows: list[dict], label: str) -> list[str]:
     lines = [f"### {label}", ""]
     n = len(rows)
+    if n == 0:
+        return lines + ["- no recordings in this suite (its count was 0)", ""]
     exact = sum(r["n_found"] == r["n_true"] for r in rows)
     pairs = [p for r in rows for p in r["pairs"]]
     g = [p["grasp_err"] for p in pairs]

@@ -306,6 +306,9 @@ class Variant:
     angle_weight: float = 0.0  # m per rad of rotation added to the cost (a small-error prior)
     pen_distal: float | None = None  # the distal segments' own penetration bound (soft pads)
     require_contact: bool = False  # an object that moved was touched: draw the nearest in
+    cost_slack: float = 0.0  # candidates within this of the least cost count as ties, m
+    adapt_deg: float = 0.0  # >0: the bound rises to the least penetration within this angle
+    adapt_margin: float = 0.0005  # ... plus this, m
 
 
 def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) -> int:
@@ -332,7 +335,12 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) ->
     cost = cost + v.angle_weight * angle
     pen = np.maximum(0.0, -np.min(np.where(valid[None], D, np.inf), axis=1))
     inside = angle <= np.radians(v.max_deg) + 1e-9
-    if v.pen_distal is None:
+    if v.adapt_deg > 0:
+        small = angle <= np.radians(v.adapt_deg) + 1e-9
+        least = float(pen[small].min())
+        bound = v.max_penetration if least <= v.max_penetration else least + v.adapt_margin
+        feasible = (pen <= bound) & inside
+    elif v.pen_distal is None:
         feasible = (pen <= v.max_penetration) & inside
     else:
         bound = np.full(16, v.max_penetration)
@@ -344,12 +352,19 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) ->
     else:
         values, mask = cost, feasible
     idx = np.flatnonzero(mask)
+    if v.cost_slack > 0 and feasible.any():
+        # near-ties of the cost go to the smallest rotation
+        idx = idx[values[idx] <= values[idx].min() + v.cost_slack]
+        order = np.lexsort((idx, values[idx], angle[idx]))
+        return int(idx[order[0]])
     order = np.lexsort((idx, angle[idx], values[idx]))
     return int(idx[order[0]])
 
 
 def label_at(seg, obj: OrientedPoints, tolerance: float = 0.01):
-    web = contact_web(seg, obj, tolerance)
+    import os
+
+    web = contact_web(seg, obj, tolerance, patch_depth=float(os.environ.get("PATCH", "0")))
     vf = virtual_fingers(web)
     return classify_grasp(web, vf, seg), web
 
@@ -754,6 +769,46 @@ VARIANTS: dict[str, Variant] = {
     "r10 contact": Variant(cost_radius=0.01, require_contact=True),
     "r10 contact max20": Variant(cost_radius=0.01, require_contact=True, max_deg=20.0),
     "r10 contact aw05": Variant(cost_radius=0.01, require_contact=True, angle_weight=0.05),
+    "r05 contact": Variant(cost_radius=0.005, require_contact=True),
+    "r10 contact pd3": Variant(cost_radius=0.01, require_contact=True, pen_distal=0.003),
+    "r10 contact pd5": Variant(cost_radius=0.01, require_contact=True, pen_distal=0.005),
+    "r10 contact pen3": Variant(cost_radius=0.01, require_contact=True, max_penetration=0.003),
+    "r10 contact pd3 ts": Variant(
+        cost_radius=0.01, require_contact=True, pen_distal=0.003, two_sided=True
+    ),
+    "r10 contact pd5 ts": Variant(
+        cost_radius=0.01, require_contact=True, pen_distal=0.005, two_sided=True
+    ),
+    "r10 contact ts": Variant(cost_radius=0.01, require_contact=True, two_sided=True),
+    "r05 contact pd3 ts": Variant(
+        cost_radius=0.005, require_contact=True, pen_distal=0.003, two_sided=True
+    ),
+    "r07 contact pd3 ts": Variant(
+        cost_radius=0.007, require_contact=True, pen_distal=0.003, two_sided=True
+    ),
+    "r05 contact pd4 ts": Variant(
+        cost_radius=0.005, require_contact=True, pen_distal=0.004, two_sided=True
+    ),
+    "r05 contact pd2 ts": Variant(
+        cost_radius=0.005, require_contact=True, pen_distal=0.002, two_sided=True
+    ),
+    "r05 contact ts": Variant(cost_radius=0.005, require_contact=True, two_sided=True),
+    "r05 contact pd3": Variant(cost_radius=0.005, require_contact=True, pen_distal=0.003),
+    **{
+        f"r{r} contact slack{k}": Variant(
+            cost_radius=r / 1000, require_contact=True, cost_slack=k / 1000
+        )
+        for r in (5, 10)
+        for k in (1, 2, 3, 5, 8)
+    },
+    **{
+        f"r{r} contact adapt{a}m{m}": Variant(
+            cost_radius=r / 1000, require_contact=True, adapt_deg=a, adapt_margin=m / 1000
+        )
+        for r in (5, 10)
+        for a in (6, 9, 12, 15)
+        for m in (0.5, 1)
+    },
     # Needs a change of search.py's cost (two-sided attraction, a small-rotation prior):
     "r10 two-sided angle0.1": Variant(cost_radius=0.01, two_sided=True, angle_weight=0.1),
 }

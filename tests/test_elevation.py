@@ -222,3 +222,27 @@ def test_mismatched_maps_raise():
         difference_regions(elevation_map(pts, plane), elevation_map(pts, other))
     with pytest.raises(GrasptraceError, match="kind"):
         largest_region((), "moved")
+
+
+def test_pieces_a_few_cells_apart_join_into_one_region():
+    # The top edge of a blade seen edge-on shows as pieces with gaps of a few cells.
+    rng = np.random.default_rng(10)
+    table = _table(rng, noise=0.0)
+    pieces = [
+        _box_top((x, 0.0015), (0.005, 0.002), 0.055, step=0.001) for x in (-0.015, 0.0, 0.015)
+    ]
+    plane = fit_table_plane(table, rng=0)
+    bounds = (-0.3, -0.2, 0.3, 0.2)
+    m_b = elevation_map(np.vstack([table, *pieces]), plane, bounds=bounds)
+    m_a = elevation_map(table, plane, bounds=bounds)
+    apart = difference_regions(m_b, m_a, min_cells=1)
+    assert len(apart) == 3
+    (joined,) = difference_regions(m_b, m_a, min_cells=1, join_gap=0.01)
+    assert joined.n_cells == sum(r.n_cells for r in apart)
+    assert joined.volume == pytest.approx(sum(r.volume for r in apart))
+    assert joined.centroid_W[0] == pytest.approx(0.0, abs=0.002)
+    # each piece alone is below the volume bound, together they are kept
+    assert difference_regions(m_b, m_a, min_cells=20, min_volume=2e-6) == ()
+    assert len(difference_regions(m_b, m_a, min_cells=20, min_volume=2e-6, join_gap=0.01)) == 1
+    with pytest.raises(GrasptraceError, match="join_gap"):
+        difference_regions(m_b, m_a, join_gap=-1.0)

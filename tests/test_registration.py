@@ -382,3 +382,56 @@ def test_a_face_the_sensor_lost_does_not_pull_the_fit(box_model):
     assert _box_errors(T_true, ungated.T_W_O)[0] > dp
     with pytest.raises(ConfigError, match="normal_gate_cos"):
         RegistrationConfig(normal_gate_cos=1.5)
+
+
+def test_no_fit_on_a_few_top_edge_points_keeps_the_resting_pose_that_matches_the_top():
+    # A thin blade seen edge-on in a holder: only a row of points along its top edge is left
+    # (too few for any fit). The resting pose whose top matches the region's is kept, and of
+    # two models the one that can stand that high is chosen.
+    blade, holder = (0.03, 0.003, 0.06), (0.055, 0.027, 0.02)
+    models = {
+        "holder": oriented_points_from_mesh(trimesh.creation.box(holder)),
+        "blade": oriented_points_from_mesh(trimesh.creation.box(blade)),
+    }
+    yaw = 0.4
+    u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    s = np.linspace(-0.013, 0.013, 14)
+    edge = np.array([0.01, 0.02, 0.0]) + s[:, None] * u + np.array([0.0, 0.0, blade[2]])
+    plane = fit_table_plane(
+        np.column_stack([np.random.default_rng(3).uniform(-0.2, 0.2, (4000, 2)), np.zeros(4000)]),
+        rng=0,
+    )
+    choice = localize_best(models, edge, edge.mean(axis=0), CAMERA, plane, top_height=blade[2])
+    assert choice.name == "blade"
+    res = choice.result
+    assert not res.converged
+    assert any("kept the resting pose" in w for w in res.warnings)
+    T = res.T_W_O
+    top = (models["blade"].points @ T[:3, :3].T + T[:3, 3])[:, 2].max()
+    assert top == pytest.approx(blade[2], abs=1e-6)
+    # standing on its 6 cm axis, its 3 cm axis along the edge, centred under it
+    assert abs(T[:3, 2] @ [0, 0, 1]) == pytest.approx(1.0, abs=1e-6)
+    assert abs(T[:3, 0] @ u) == pytest.approx(1.0, abs=0.01)
+    assert np.linalg.norm(T[:2, 3] - edge.mean(axis=0)[:2]) < 0.002
+
+
+def test_a_block_nearly_as_wide_as_tall_is_not_fitted_turned_over():
+    # 48 x 104 x 51 mm: turned 90° about its long axis it fits the visible faces nearly as
+    # well, floating 2 mm over the table; with the top height known the resting fit wins.
+    size = (0.0484, 0.1037, 0.0507)
+    mesh = trimesh.creation.box(size)
+    model = oriented_points_from_mesh(mesh)
+    T_true = make_transform(rot_z(1.48), [-0.015, 0.086, size[2] / 2])
+    g = T_true[:3, 3] * [1, 1, 0]
+    pts = _render([_posed(mesh, T_true)], target=g, size=(640, 480), f=525.0, noise=0.0005, rng=14)
+    plane = fit_table_plane(pts, rng=0)
+    res = localize(model, pts, g, CAMERA, plane, top_height=size[2] + 0.001)
+    assert res.converged
+    assert abs(res.T_W_O[:3, 2] @ [0.0, 0.0, 1.0]) > 0.99  # its 51 mm axis stands up
+    low = (model.points @ res.T_W_O[:3, :3].T + res.T_W_O[:3, 3])[:, 2].min()
+    assert abs(low) < 0.001
+    loose = localize(model, pts, g, CAMERA, plane, RegistrationConfig(support_slack=1.0),
+                     top_height=size[2] + 0.001)  # fmt: skip
+    assert abs(loose.T_W_O[:3, 2] @ [0.0, 0.0, 1.0]) < 0.1  # without the rule: turned over
+    with pytest.raises(ConfigError, match="support_slack"):
+        RegistrationConfig(support_slack=-0.001)

@@ -48,6 +48,9 @@ class LocalizationConfig:
     min_region_volume : float
         A smaller region is kept too when the volume it gained or lost is at least this, m³
         [ours: 2 cm³; a key standing in a holder covers a single row of cells].
+    region_join_gap : float
+        Changed cells this close are one region, m [ours: 1 cm; a key's top edge seen
+        edge-on breaks into pieces a few cells apart].
     hand_search_radius : float
         Without a usable difference, the object is searched for within this distance of the
         hand at the grasp frame, m [ours].
@@ -58,6 +61,7 @@ class LocalizationConfig:
     difference_threshold: float = 0.005
     min_region_cells: int = 20
     min_region_volume: float = 2e-6
+    region_join_gap: float = 0.01
     hand_search_radius: float = 0.15
 
 

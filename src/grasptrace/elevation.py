@@ -380,6 +380,7 @@ def difference_regions(
     threshold: float = 0.005,
     min_cells: int = 20,
     min_volume: float | None = None,
+    join_gap: float = 0.0,
 ) -> tuple[Region, ...]:
     """Connected regions where the elevation changed between two maps.
 
@@ -398,6 +399,10 @@ def difference_regions(
     min_volume : float, optional
         ... unless the volume between the maps over them is at least this, m³, and they have
         at least 4 cells (thin objects such as a key standing upright cover few cells).
+    join_gap : float
+        Changed cells closer than about this are one region, m (default 0: only touching
+        cells). The top edge of a thin blade seen edge-on breaks into pieces a few cells
+        apart [ours]; the region's cells, area and volume are still only the changed cells.
 
     Returns
     -------
@@ -406,6 +411,8 @@ def difference_regions(
     """
     if not np.isfinite(threshold) or threshold <= 0:
         raise GrasptraceError(f"difference: threshold must be > 0 m, found {threshold}")
+    if not (np.isfinite(join_gap) and join_gap >= 0):
+        raise GrasptraceError(f"difference: join_gap must be >= 0 m, found {join_gap}")
     sb, sa, origin = _overlap(before, after)
     hb, ha = before.heights[sb], after.heights[sa]
     both = before.valid[sb] & after.valid[sa]
@@ -417,7 +424,16 @@ def difference_regions(
         ("taken", both & (hb - ha > threshold), hb, hb - ha),
         ("put", both & (ha - hb > threshold), ha, ha - hb),
     ):
-        labels, n = ndimage.label(mask, structure=structure)
+        if join_gap > 0:
+            # Label the dilated mask, then keep the labels on the changed cells only.
+            grow = int(np.ceil(join_gap / (2.0 * cell)))
+            joined, n = ndimage.label(
+                ndimage.binary_dilation(mask, structure=structure, iterations=grow),
+                structure=structure,
+            )
+            labels = np.where(mask, joined, 0)
+        else:
+            labels, n = ndimage.label(mask, structure=structure)
         if n == 0:
             continue
         idx = np.arange(1, n + 1)

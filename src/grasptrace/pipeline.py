@@ -168,7 +168,7 @@ def _scene(recording: Recording, seg: Segmentation, config: Config, warnings: li
         m_after = elevation_map(scene.after.points_W, scene.plane, loc.cell)
         scene.regions = difference_regions(
             m_before, m_after, loc.difference_threshold, loc.min_region_cells,
-            loc.min_region_volume,
+            loc.min_region_volume, loc.region_join_gap,
         )  # fmt: skip
         scene.after_map = m_after
     except GrasptraceError as exc:

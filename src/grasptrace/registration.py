@@ -19,6 +19,7 @@ of the object vertical in turn, resting on the table) and keeps the least RMS [p
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,6 +114,11 @@ class RegistrationConfig:
         When :func:`localize` is told the height of the object's top (from the elevation
         difference), only the fits whose top is within this of the best-matching one compete,
         metres [ours: a key standing in a holder is not fitted lying flat].
+    support_slack : float
+        With the top height known, only the fits whose lowest point comes within this of the
+        lowest-resting one compete too, metres [ours: a block whose width and height differ
+        by 2 mm otherwise fits turned by 90° as well, floating over the table by the
+        difference].
     """
 
     sigma_start: float = 0.03
@@ -137,6 +143,7 @@ class RegistrationConfig:
     align_yaw_to_scene: bool = True
     yaw_offsets_deg: tuple[float, ...] = (0.0,)
     top_height_slack: float = 0.005
+    support_slack: float = 0.001
 
     def __post_init__(self) -> None:
         positive = (
@@ -157,7 +164,7 @@ class RegistrationConfig:
                 f"RegistrationConfig: expected sigma_end <= sigma_start, found "
                 f"{self.sigma_end} > {self.sigma_start}"
             )
-        for name in ("normal_weight", "top_height_slack"):
+        for name in ("normal_weight", "top_height_slack", "support_slack"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"RegistrationConfig.{name}: expected >= 0, found {v}")
@@ -937,8 +944,28 @@ def _register_by_top(
     tops = np.array([(apply_transform(f.T, model.points) @ up).max() - height for f in fits])
     miss = np.abs(tops - top_height)
     ok = starts.accepted & np.array([f.level_converged for f in fits])  # converged fits
-    pool = ok if ok.any() else np.ones(len(fits), dtype=bool)
+    if not ok.any():
+        # [ours] No fit held (a thin blade seen edge-on leaves a few points, too few for the
+        # model's visible side): the resting pose whose top matches the region's is the best
+        # guess, better than a fit that wandered off without support.
+        init_tops = np.array([(apply_transform(T, model.points) @ up).max() - height
+                              for T in inits])  # fmt: skip
+        best = int(np.argmin(np.abs(init_tops - top_height)))
+        why = fits[best].failed or "no start converged with enough inliers"
+        return dataclasses.replace(
+            _result(starts, best, cfg),
+            T_W_O=inits[best].copy(),
+            warnings=starts.warnings + (
+                f"3DTM found no fit ({why}): kept the resting pose whose top "
+                f"({init_tops[best] * 1000:.0f} mm) matches the taken region's "
+                f"({top_height * 1000:.0f} mm)",
+            ),
+        )  # fmt: skip
+    pool = ok.copy()
     pool &= miss <= miss[pool].min() + cfg.top_height_slack
+    # ... and of those, the ones resting on the support (the object stood there).
+    gaps = np.array([abs((apply_transform(f.T, model.points) @ up).min() - height) for f in fits])
+    pool &= gaps <= gaps[pool].min() + cfg.support_slack
     best = int(np.flatnonzero(pool)[np.argmin(starts.key[pool])])
     return _result(starts, best, cfg)
 
@@ -1020,7 +1047,16 @@ def localize_best(
         f = res.inlier_fraction
         results[name] = res
         scores[name] = 0.0 if f + cov == 0 else 2.0 * f * cov / (f + cov)
-    best = max(results, key=lambda k: (results[k].converged, scores[k]))
+    if top_height is not None and not any(r.converged for r in results.values()):
+        # [ours] No model fitted: the one whose (fallback) pose best matches the taken
+        # region's top height, rather than the best of meaningless scores.
+        def top_miss(k: str) -> float:
+            top = (apply_transform(results[k].T_W_O, models[k].points) @ up).max() - height
+            return abs(float(top) - top_height)
+
+        best = min(results, key=top_miss)
+    else:
+        best = max(results, key=lambda k: (results[k].converged, scores[k]))
     warnings: tuple[str, ...] = ()
     if not results[best].converged:
         warnings = (
