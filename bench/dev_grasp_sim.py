@@ -307,6 +307,7 @@ class Variant:
     pen_distal: float | None = None  # the distal segments' own penetration bound (soft pads)
     require_contact: bool = False  # an object that moved was touched: draw the nearest in
     cost_slack: float = 0.0  # candidates within this of the least cost count as ties, m
+    keep_radius: float = 0.0  # segments within this (but not in the cost) must stay within it
     adapt_deg: float = 0.0  # >0: the bound rises to the least penetration within this angle
     adapt_margin: float = 0.0005  # ... plus this, m
 
@@ -331,6 +332,11 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) ->
         ref = np.minimum(d0, v.far_cap)
         cost = cost + v.far_weight * np.sum(
             np.where(F[None], w * np.maximum(ref[None] - Dv, 0.0), 0.0), axis=1
+        )
+    if v.keep_radius > 0:
+        K = valid & ~S & (d0 <= v.keep_radius)
+        cost = cost + np.sum(
+            np.where(K[None], w * np.maximum(Dv - v.keep_radius, 0.0), 0.0), axis=1
         )
     cost = cost + v.angle_weight * angle
     pen = np.maximum(0.0, -np.min(np.where(valid[None], D, np.inf), axis=1))
@@ -362,9 +368,7 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) ->
 
 
 def label_at(seg, obj: OrientedPoints, tolerance: float = 0.01):
-    import os
-
-    web = contact_web(seg, obj, tolerance, patch_depth=float(os.environ.get("PATCH", "0")))
+    web = contact_web(seg, obj, tolerance)
     vf = virtual_fingers(web)
     return classify_grasp(web, vf, seg), web
 
@@ -408,7 +412,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", default=None, help="comma-separated (default: all 16)")
     ap.add_argument("--variants", default="all")
     ap.add_argument("--details", action="store_true", help="print each misclassified grasp")
-    ap.add_argument("--check", action="store_true", help="compare 'paper' with search.reorient")
+    ap.add_argument("--check", action="store_true", help="compare 'default' with search.reorient")
     ap.add_argument("--pipeline", default=None, help="run analyze() with this variant's config")
     ap.add_argument("--diagnose", default=None, help="variants (comma) to explain per grasp")
     ap.add_argument("--cached", action="store_true", help="only recordings already prepared")
@@ -509,7 +513,7 @@ def main(argv=None) -> int:
             from grasptrace.search import reorient
 
             r = reorient(e["seg_meas"], e["pivot"], obj_est.points, SearchConfig())
-            j = choose(D, VARIANTS["paper"], cands.angle)
+            j = choose(D, VARIANTS["default"], cands.angle)
             if r.candidate_index != j:
                 print(f"CHECK {e['bundle']}: reorient {r.candidate_index}, table {j}")
 
@@ -760,6 +764,11 @@ LEAF_SET = set(SCENARIO_LEAVES.values())
 VARIANTS: dict[str, Variant] = {
     "nosearch": Variant(search=False),
     "paper": Variant(),
+    # SearchConfig's defaults (--check compares this one with search.reorient)
+    "default": Variant(cost_radius=0.01, adapt_deg=12.0, adapt_margin=0.0005),
+    "default contact": Variant(
+        cost_radius=0.01, adapt_deg=12.0, adapt_margin=0.0005, require_contact=True
+    ),
     "r10": Variant(cost_radius=0.01),
     "r10 pen2": Variant(cost_radius=0.01, max_penetration=0.002),
     "r10 far1": Variant(cost_radius=0.01, far_weight=1.0),
@@ -809,10 +818,24 @@ VARIANTS: dict[str, Variant] = {
         for a in (6, 9, 12, 15)
         for m in (0.5, 1)
     },
+    **{
+        f"r{r} keep{k} adapt12": Variant(
+            cost_radius=r / 1000,
+            require_contact=True,
+            keep_radius=k / 1000,
+            adapt_deg=12.0,
+            adapt_margin=0.0005,
+        )
+        for r in (5, 7)
+        for k in (10, 13)
+    },
+    "r7 contact adapt12": Variant(
+        cost_radius=0.007, require_contact=True, adapt_deg=12.0, adapt_margin=0.0005
+    ),
     # Needs a change of search.py's cost (two-sided attraction, a small-rotation prior):
     "r10 two-sided angle0.1": Variant(cost_radius=0.01, two_sided=True, angle_weight=0.1),
 }
-BEST = "r10"
+BEST = "default contact"
 
 
 if __name__ == "__main__":

@@ -47,6 +47,22 @@ def _single_capsule(a, b, radius=0.0075):
                       segs.pad, segs.lateral)  # fmt: skip
 
 
+def _two_capsules(a, b, radius):
+    """HandSegments with only thumb_dist and index_dist valid, at bones a[i]-b[i]."""
+    segs = _hand({})
+    ks = [hand.SEGMENT_INDEX["thumb_dist"] - 1, hand.SEGMENT_INDEX["index_dist"] - 1]
+    A = np.full((1, 15, 3), np.nan)
+    B = np.full((1, 15, 3), np.nan)
+    valid = np.zeros((1, 16), bool)
+    r = segs.radius.copy()
+    for i, k in enumerate(ks):
+        A[0, k], B[0, k] = a[i], b[i]
+        valid[0, k + 1] = True
+        r[k] = radius
+    return type(segs)(A, B, r, np.full((1, 4, 3), np.nan), segs.palm_half_thickness, valid,
+                      segs.pad, segs.lateral)  # fmt: skip
+
+
 def _plane(z=0.0):
     x, y = np.meshgrid(np.arange(0.05, 0.2001, 0.005), np.arange(-0.03, 0.0301, 0.005))
     return np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
@@ -150,12 +166,44 @@ def test_infeasible_everywhere_takes_the_least_penetration():
     # A point at the pivot on the bone stays 9.5 mm deep under every rotation about the pivot.
     segs = _single_capsule([0.0, 0.0, 0.0], [0.03, 0.0, 0.0], radius=0.0095)
     P = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.012], [0.05, 0.0, 0.0]])
-    res = reorient(segs, np.zeros(3), P)
+    paper = SearchConfig(squeeze_angle_deg=0.0)  # the fixed bound
+    res = reorient(segs, np.zeros(3), P, paper)
     assert not res.feasible and res.n_feasible == 0
     assert np.isclose(res.penetration_after, 0.0095, atol=1e-15)
     assert res.candidate_index == 0  # all tie at 9.5 mm: the smallest angle
+    assert res.penetration_bound == 0.001
     assert any("least penetration" in w for w in res.warnings)
+    _assert_same(res, reorient_brute_force(segs, np.zeros(3), P, paper))
+    # With the squeeze bound (default) 9.5 mm is the least within 12°: the bound rises to
+    # 10 mm and every candidate is feasible.
+    res = reorient(segs, np.zeros(3), P)
+    assert res.feasible and res.n_feasible == 4161
+    assert np.isclose(res.penetration_bound, 0.0095 + 0.0005, atol=1e-15)
+    assert any("raised to 10.0 mm" in w for w in res.warnings)
     _assert_same(res, reorient_brute_force(segs, np.zeros(3), P))
+
+
+def test_a_squeezed_object_keeps_the_hand_near_the_measured_pose():
+    # Two fingertips 3 mm inside opposite faces of a slab thinner than they are, one cost
+    # segment each: no rotation about the pivot frees both. With the fixed 1 mm bound the
+    # search swings the hand by 40° until a finger slips off the slab; the squeeze bound keeps
+    # it within a few steps of the measured pose.
+    w = 0.012  # slab thickness along y
+    x = np.linspace(-0.06, 0.06, 31)
+    z = np.linspace(-0.06, 0.06, 31)
+    X, Z = np.meshgrid(x, z)
+    faces = [np.column_stack([X.ravel(), np.full(X.size, s * w / 2), Z.ravel()]) for s in (-1, 1)]
+    P = np.vstack(faces)
+    r = 0.008
+    a = np.array([[0.0, -w / 2 - r + 0.003, 0.0], [0.0, w / 2 + r - 0.003, 0.0]])
+    segs = _two_capsules(a, a + [0.0, 0.0, 0.015], r)
+    pivot = np.array([0.0, 0.0, 0.12])
+    fixed = reorient(segs, pivot, P, SearchConfig(squeeze_angle_deg=0.0))
+    res = reorient(segs, pivot, P)
+    assert fixed.angle_deg > 30.0 and fixed.penetration_bound == 0.001
+    assert res.angle_deg < 3.0 and 0.002 < res.penetration_bound < 0.0035
+    assert res.penetration_after <= res.penetration_bound
+    _assert_same(res, reorient_brute_force(segs, pivot, P))
 
 
 def test_invalid_segments_are_left_out_and_reported():
@@ -228,7 +276,12 @@ def _drop_keypoints(segs_glove_deg, missing, pad):
 @pytest.mark.parametrize("seed", range(8))
 def test_equals_brute_force_on_many_cases(seed):
     segs, pivot, P = _random_case(seed)
-    config = SearchConfig(step_deg=2.3, max_deg=46.0) if seed % 2 else SearchConfig(max_deg=23.0)
+    # cost_radius 1 cm: every case has cost segments (at 5 mm some stop at the identity)
+    config = (
+        SearchConfig(step_deg=2.3, max_deg=46.0, cost_radius=0.01)
+        if seed % 2
+        else SearchConfig(max_deg=23.0, cost_radius=0.01)
+    )
     fast = reorient(segs, pivot, P, config)
     ref = reorient_brute_force(segs, pivot, P, config)
     _assert_same(fast, ref)
@@ -242,12 +295,19 @@ def test_equals_brute_force_when_nothing_is_feasible(seed):
     rng = np.random.default_rng(seed)
     pivot = segs.palm[0].mean(axis=0)
     P = np.concatenate([P, pivot + rng.normal(scale=0.001, size=(6, 3))])
-    config = SearchConfig(step_deg=2.3, max_deg=46.0)
+    config = SearchConfig(step_deg=2.3, max_deg=46.0, squeeze_angle_deg=0.0)  # fixed bound
     fast = reorient(segs, pivot, P, config)
     ref = reorient_brute_force(segs, pivot, P, config)
     assert not ref.feasible and ref.n_feasible == 0
     _assert_same(fast, ref)
     assert any("least penetration" in w for w in fast.warnings)
+    # The squeeze bound, found exactly by the fast search's bounds too, makes some feasible.
+    config = SearchConfig(step_deg=2.3, max_deg=46.0)
+    fast = reorient(segs, pivot, P, config)
+    ref = reorient_brute_force(segs, pivot, P, config)
+    assert ref.feasible and ref.penetration_bound > 0.001
+    assert fast.penetration_bound == ref.penetration_bound
+    _assert_same(fast, ref)
 
 
 @pytest.mark.parametrize(("seed", "missing"), [(20, (12,)), (21, (8, 16)), (22, (4, 5))])

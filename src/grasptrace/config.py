@@ -51,6 +51,10 @@ class LocalizationConfig:
     region_join_gap : float
         Changed cells this close are one region, m [ours: 1 cm; a key's top edge seen
         edge-on breaks into pieces a few cells apart].
+    stack_radius : float
+        Without a taken region, the height of what stands under the grasping fingertips is
+        read within this horizontal distance of their centroid, m [ours]; the object is then
+        fitted up to that top as well (it may stand on another object).
     hand_search_radius : float
         Without a usable difference, the object is searched for within this distance of the
         hand at the grasp frame, m [ours].
@@ -62,6 +66,7 @@ class LocalizationConfig:
     min_region_cells: int = 20
     min_region_volume: float = 2e-6
     region_join_gap: float = 0.01
+    stack_radius: float = 0.02
     hand_search_radius: float = 0.15
 
 

@@ -26,12 +26,7 @@ import numpy as np
 
 from grasptrace.errors import GrasptraceError
 from grasptrace.hand import SEGMENT_NAMES, HandSegments
-from grasptrace.proximity import (
-    nearest_contacts,
-    point_segment_closest,
-    point_triangle_closest,
-    segment_surface_distances,
-)
+from grasptrace.proximity import nearest_contacts, point_segment_closest, point_triangle_closest
 from grasptrace.surface import OrientedPoints
 
 __all__ = [
@@ -243,7 +238,6 @@ def contact_web(
     tolerance: float = DEFAULT_CONTACT_TOLERANCE,
     *,
     tangent_plane: bool = True,
-    patch_depth: float = 0.0,
 ) -> ContactWeb:
     """Build the contact web of one hand pose against one object.
 
@@ -258,10 +252,6 @@ def contact_web(
     tangent_plane : bool, optional
         Measure positive distances to the nearest point's tangent plane
         (:func:`tangent_plane_distances`) rather than to the point itself [ours]; default True.
-    patch_depth : float, optional
-        Each contact's normal is the mean normal of the object points within this much of
-        the segment's nearest point (its contact patch), m; 0 (the default) takes the nearest
-        point's normal.
 
     Returns
     -------
@@ -277,8 +267,6 @@ def contact_web(
         raise GrasptraceError(
             f"contact tolerance must be a positive number of metres, got {tolerance!r}"
         )
-    if not (np.isfinite(patch_depth) and patch_depth >= 0):
-        raise GrasptraceError(f"patch_depth must be >= 0 m, got {patch_depth!r}")
     n_frames = np.asarray(segments.a).shape[0]
     if n_frames != 1:
         raise GrasptraceError(
@@ -312,21 +300,10 @@ def contact_web(
             + ", ".join(missing)
         )
 
-    patch = None
-    if patch_depth > 0 and touching.any():
-        # [ours] The contact normal of a patch: the mean normal of the object points within
-        # patch_depth of the segment's nearest one (where a pad pressed that much further
-        # would touch). On a face it is the face's normal; at an edge it leans between the
-        # faces as the true surface normal nearest the pad does, instead of jumping to
-        # whichever face's sample happened to be nearest.
-        dist_all = segment_surface_distances(segments, points)[0]
-        patch = dist_all <= dist_all.min(axis=1, keepdims=True) + patch_depth
     contacts = []
     for i in np.flatnonzero(touching):
         j = int(near.point_index[i])
-        n = normals[j] if patch is None else normals[patch[i]].sum(axis=0)
-        if patch is not None and not np.linalg.norm(n) > 1e-9:
-            n = normals[j]  # opposite normals cancel (a thin plate): keep the nearest's
+        n = normals[j]
         norm = float(np.linalg.norm(n))
         if not norm > 0:
             raise GrasptraceError(f"object normal {j} is zero; oriented points need unit normals")

@@ -112,6 +112,18 @@ def _hand_point(track: HandTrack, k: int) -> np.ndarray:
     return np.nanmean(pts, axis=0)
 
 
+def _top_under(points_W: np.ndarray, plane, at_W: np.ndarray, radius: float) -> float | None:
+    """Height of what stands under ``at_W`` (95th percentile of the range points within
+    ``radius`` of it horizontally), m above the table; None with fewer than 10 points."""
+    h = plane.heights(points_W)
+    d = points_W - at_W
+    d = d - np.outer(d @ plane.normal, plane.normal)
+    near = np.einsum("ij,ij->i", d, d) <= radius**2
+    if near.sum() < 10:
+        return None
+    return float(np.percentile(h[near], 95))
+
+
 def _world_points(model: OrientedPoints, T_W_O: np.ndarray) -> OrientedPoints:
     return OrientedPoints(
         points=apply_transform(T_W_O, model.points),
@@ -236,6 +248,8 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
                 pts = scene.before.points_W
                 near = np.linalg.norm(pts - scene.regions[i].centroid_W, axis=1) <= 2 * reach
                 others = pts[~gone & near]
+    stacked = False
+    tips = None
     if gross is None:
         # [ours] no difference region: the object is where the hand grasped it
         gross = hand_at_grasp - scene.plane.normal * float(
@@ -245,6 +259,17 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
             f"subtask {st.index}: no taken region for this grasp; the object was searched for"
             " below the hand"
         )
+        # It may stand on another object (a cap turned on its jar): fit it up to the top of
+        # what stands under the fingertips too, and prefer the model they are nearest to.
+        tips = track.keypoints_W[st.grasp_frame_index, list(TIP_INDICES)]
+        tips = tips[np.all(np.isfinite(tips), axis=1)]
+        if tips.shape[0]:
+            top = _top_under(scene.before.points_W, scene.plane, tips.mean(axis=0),
+                             config.localization.stack_radius)  # fmt: skip
+            stacked = top is not None and top > 0.01
+            top = top if stacked else None
+        else:
+            tips = None
     cam = scene.before.camera_center_W
     if cam is None:
         cam = gross + np.array([0.0, 0.0, 1.0])
@@ -252,7 +277,7 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
     points = scene.before.points_W if own is None else own
     choice = localize_best(
         scene.models, points, gross, cam, scene.plane, config.registration, top_height=top,
-        occluders_W=others,
+        occluders_W=others, stacked=stacked, near_W=tips,
     )  # fmt: skip
     if not choice.result.converged:
         sw.append(
@@ -307,6 +332,7 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
             "penetration_after": float(reo.penetration_after),
             "feasible": bool(reo.feasible),
             "n_feasible": int(reo.n_feasible),
+            "penetration_bound": float(reo.penetration_bound),
             "pivot_W": [float(x) for x in pivot],
             "T_world_correction": [[float(v) for v in row] for row in T_corr],
         }

@@ -59,7 +59,12 @@ class RegistrationConfig:
         Gauss–Newton iterations allowed at each σ level.
     step_tolerance : float
         A level has converged when the step changes the matched points' residuals by less
-        than ``step_tolerance · σ`` RMS (to first order).
+        than ``step_tolerance · σ`` RMS (to first order), or by less than ten times that
+        for ``dither_iterations`` steps in a row: the fit dithers between neighbouring
+        matches (seen on a cap seated on its jar: a 6-step cycle of 0.1 mm, 0.7° steps)
+        [ours].
+    dither_iterations : int
+        See ``step_tolerance``.
     association_factor : float
         Range points farther than ``max(association_factor · σ, min_association_distance)``
         from a model point are not matched to it.
@@ -126,6 +131,7 @@ class RegistrationConfig:
     n_levels: int = 6
     max_iterations_per_level: int = 20
     step_tolerance: float = 0.01
+    dither_iterations: int = 8
     association_factor: float = 4.0
     min_association_distance: float = 0.005
     normal_weight: float = 0.02
@@ -168,7 +174,8 @@ class RegistrationConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"RegistrationConfig.{name}: expected >= 0, found {v}")
-        for name in ("n_levels", "max_iterations_per_level", "coarse_max_points"):
+        for name in ("n_levels", "max_iterations_per_level", "coarse_max_points",
+                     "dither_iterations"):  # fmt: skip
             if int(getattr(self, name)) < 1:
                 raise ConfigError(
                     f"RegistrationConfig.{name}: expected >= 1, found {getattr(self, name)}"
@@ -463,6 +470,7 @@ def _fit_one(
         Pl, Nl = (P, N) if last or stride == 1 else (P[::stride], N[::stride])
         bound = max(cfg.association_factor * sigma, cfg.min_association_distance)
         level_converged = False
+        small_steps = 0
         for _ in range(int(cfg.max_iterations_per_level)):
             iterations += 1
             p, n = _posed(T, Pl, Nl)
@@ -499,7 +507,12 @@ def _fit_one(
             # Converged when the step changes the residuals (to first order) by less than
             # step_tolerance·σ RMS: motions the data cannot see, such as turning a
             # cylinder about its axis, do not count.
-            if np.sqrt(np.mean((J @ np.concatenate([omega, v])) ** 2)) < cfg.step_tolerance * sigma:
+            change = np.sqrt(np.mean((J @ np.concatenate([omega, v])) ** 2))
+            if change < cfg.step_tolerance * sigma:
+                level_converged = True
+                break
+            small_steps = small_steps + 1 if change < 10.0 * cfg.step_tolerance * sigma else 0
+            if small_steps >= cfg.dither_iterations:
                 level_converged = True
                 break
     return _Fit(T, iterations, level_converged, None)
@@ -808,18 +821,20 @@ def _crop(
     margin: float,
     table_plane: TablePlane | None,
     clearance: float,
+    top: float | None = None,
 ) -> np.ndarray:
     """Range points in an upright cylinder about ``centre`` (on the support surface).
 
     Horizontal distance at most ``radius + margin``; height above the support at most
-    ``2·radius + margin`` (the object stands on the table in any orientation) and, with a
-    table plane, at least ``clearance`` (the table itself is dropped).
+    ``2·radius + margin`` (the object stands on the table in any orientation), or ``top +
+    margin`` when higher (it may stand on another object), and, with a table plane, at least
+    ``clearance`` (the table itself is dropped).
     """
     rel = scene - centre
     h = rel @ up
     horiz = rel - np.outer(h, up)
     near = np.einsum("ij,ij->i", horiz, horiz) <= (radius + margin) ** 2
-    near &= h <= 2.0 * radius + margin
+    near &= h <= max(2.0 * radius, top if top is not None else 0.0) + margin
     near &= h >= (clearance if table_plane is not None else -margin)
     return scene[near]
 
@@ -843,6 +858,7 @@ def localize(
     config: RegistrationConfig | None = None,
     top_height: float | None = None,
     occluders_W: np.ndarray | None = None,
+    stacked: bool = False,
 ) -> RegistrationResult:
     """Localize an object from its gross position: 3DTM from three orthogonal poses [paper].
 
@@ -870,11 +886,16 @@ def localize(
         to it (within ``config.top_height_slack``) compete on the selection key.
     occluders_W : (o, 3) float, optional
         As for :func:`register`.
+    stacked : bool
+        The object may stand on another one (a cap on its jar) with its top at
+        ``top_height``: each initial pose is also tried raised to that top, and the crop
+        reaches it [ours].
 
     Returns
     -------
     RegistrationResult
-        ``initial_index`` refers to :func:`initial_poses` order.
+        ``initial_index`` refers to :func:`initial_poses` order (then the raised poses, in
+        the same order, when ``stacked``).
     """
     cfg = config or RegistrationConfig()
     if not isinstance(model, OrientedPoints):
@@ -885,12 +906,23 @@ def localize(
     up, height = _support(g, table_plane)
     radius = _model_radius(model)
     centre = g - (g @ up - height) * up
-    crop = _crop(scene, centre, up, radius, cfg.crop_margin, table_plane, cfg.table_clearance)
+    if stacked and top_height is None:
+        raise GrasptraceError("stacked localization needs the top_height of the stack")
+    reach = top_height if stacked else None
+    crop = _crop(scene, centre, up, radius, cfg.crop_margin, table_plane, cfg.table_clearance,
+                 reach)  # fmt: skip
     # The footprint's heading from the points above the support only (without a table
     # plane the crop keeps the table, whose disc has no heading).
     above = crop[crop @ up - height >= cfg.table_clearance]
     heading = _heading(above, up) if cfg.align_yaw_to_scene else None
     inits = initial_poses(model, g, table_plane, heading, cfg.yaw_offsets_deg)
+    if stacked:
+        # The same poses lifted so that their tops reach the stack's top.
+        tops = np.array([(apply_transform(T, model.points) @ up).max() - height for T in inits])
+        lift = top_height - tops
+        raised = inits[lift > cfg.table_clearance].copy()
+        raised[:, :3, 3] += lift[lift > cfg.table_clearance, None] * up
+        inits = np.concatenate([inits, raised])
     if crop.shape[0] < cfg.min_correspondences:
         return RegistrationResult(
             T_W_O=inits[0],
@@ -1006,6 +1038,8 @@ def localize_best(
     config: RegistrationConfig | None = None,
     top_height: float | None = None,
     occluders_W: np.ndarray | None = None,
+    stacked: bool = False,
+    near_W: np.ndarray | None = None,
 ) -> ModelChoice:
     """Localize each of several object models and keep the one that fits best [ours].
 
@@ -1021,8 +1055,13 @@ def localize_best(
         Candidate object models by name (at least one).
     scene_points_W, gross_position_W, camera_center_W, table_plane, config
         As for :func:`localize`.
-    top_height, occluders_W : optional
+    top_height, occluders_W, stacked : optional
         As for :func:`localize`.
+    near_W : (k, 3) float, optional
+        Points the object is known to be at (the fingertips that grasped it): among the
+        converged fits, the model whose surface is nearest to them on average wins [ours: a
+        cap turned on its jar is otherwise outscored by the jar, which explains more of the
+        range points].
 
     Returns
     -------
@@ -1037,12 +1076,14 @@ def localize_best(
     up, height = _support(g, table_plane)
     centre = g - (g @ up - height) * up
     radius = max(_model_radius(m) for m in models.values())
-    common = _crop(scene, centre, up, radius, cfg.crop_margin, table_plane, cfg.table_clearance)
+    common = _crop(scene, centre, up, radius, cfg.crop_margin, table_plane, cfg.table_clearance,
+                   top_height if stacked else None)  # fmt: skip
 
     results: dict[str, RegistrationResult] = {}
     scores: dict[str, float] = {}
     for name, model in models.items():  # a handful of models: not a hot loop
-        res = localize(model, scene, g, camera, table_plane, cfg, top_height, occluders_W)
+        res = localize(model, scene, g, camera, table_plane, cfg, top_height, occluders_W,
+                       stacked)  # fmt: skip
         cov = _coverage(res, model, common, camera, cfg)
         f = res.inlier_fraction
         results[name] = res
@@ -1055,6 +1096,17 @@ def localize_best(
             return abs(float(top) - top_height)
 
         best = min(results, key=top_miss)
+    elif near_W is not None and any(r.converged for r in results.values()):
+        near = np.asarray(near_W, dtype=float).reshape(-1, 3)
+        near = near[np.all(np.isfinite(near), axis=1)]
+        if near.shape[0] == 0:
+            raise GrasptraceError("near_W: expected finite points, found none")
+
+        def remoteness(k: str) -> float:
+            surface = apply_transform(results[k].T_W_O, models[k].points)
+            return float(cKDTree(surface).query(near)[0].mean())
+
+        best = min((k for k in results if results[k].converged), key=remoteness)
     else:
         best = max(results, key=lambda k: (results[k].converged, scores[k]))
     warnings: tuple[str, ...] = ()

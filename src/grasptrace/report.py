@@ -835,7 +835,7 @@ def _grasp_text(g: dict) -> str:
                     "angle (°)",
                     "cost before → after",
                     "penetration before → after (mm)",
-                    "feasible",
+                    "feasible (bound, mm)",
                     "feasible candidates",
                 ],
                 [
@@ -846,7 +846,12 @@ def _grasp_text(g: dict) -> str:
                         f"{_num(reo.get('cost_after'), digits=4)}",
                         f"{_num(reo.get('penetration_before'), 1000)} → "
                         f"{_num(reo.get('penetration_after'), 1000)}",
-                        "yes" if reo.get("feasible") else "no",
+                        ("yes" if reo.get("feasible") else "no")
+                        + (
+                            f" ({_num(reo.get('penetration_bound'), 1000)})"
+                            if reo.get("penetration_bound") is not None
+                            else ""
+                        ),
                         _e(reo.get("n_feasible", "–")),
                     ]
                 ],

@@ -7,7 +7,10 @@ keypoint input), ``p' = pivot + R (p - pivot)``, over the 4,161 candidate rotati
 ``sum_s w_s * max(d_s, 0)`` is chosen, over the segments ``s`` whose surface distance in the
 measured pose is at most ``cost_radius`` (``d_s``: the segment's least surface distance to the
 object at the candidate pose). Ties go to the smaller angle, then to the lower candidate index.
-If no candidate is feasible the least penetration is chosen, with a warning.
+If no candidate is feasible the least penetration is chosen, with a warning. [ours] When no
+candidate up to ``squeeze_angle_deg`` meets ``max_penetration`` (the measured fingers squeeze
+the object, which no rotation undoes), the bound is raised to the least penetration among them
+plus ``squeeze_margin`` first; that least penetration is found exactly with the same bounds.
 
 Every candidate is decided (the paper's direct search), with exact bounds that skip work without
 changing the answer. For a pair (candidate, segment) with least surface distance d:
@@ -106,6 +109,19 @@ class SearchConfig:
         off are digits held clear of the object, and pulling them in made false contacts: on
         simulated leaf grasps with 3-12° tracker bias, leaf accuracy 51 % at 2 cm vs 59 % at
         1 cm (tuning seeds 1-5)].
+    squeeze_angle_deg : float
+        When no candidate rotation up to this angle keeps every object point within
+        ``max_penetration`` of the hand's surface, the bound is raised to the least
+        penetration among them plus ``squeeze_margin``, degrees; 0 keeps the paper's fixed
+        bound [ours: 12°, the largest tracker error expected. A glove that reads the fingers
+        a few degrees too closed squeezes the object from both sides by 2-5 mm, which no
+        rotation undoes: with the fixed bound the search turned the hand 12-56° until
+        fingers slipped off the object. On three development sets of simulated leaf grasps
+        (3-12° tracker bias, 1-3° glove noise, 65-79 grasps each) leaf accuracy went
+        83.5 -> 83.5 %, 75.4 -> 81.5 % and 89.2 -> 89.2 %; a 5 mm cost radius with it
+        gained on two sets and lost 6 points on the third, so the radius stayed].
+    squeeze_margin : float
+        See ``squeeze_angle_deg``, m.
     weights : tuple of 16 float, optional
         Per-segment cost weights in SEGMENT_NAMES order; None means hand.SEGMENT_WEIGHTS.
     chunk_elements : int
@@ -117,6 +133,8 @@ class SearchConfig:
     max_deg: float = 60.0
     max_penetration: float = 0.001
     cost_radius: float = 0.01
+    squeeze_angle_deg: float = 12.0
+    squeeze_margin: float = 0.0005
     weights: tuple[float, ...] | None = None
     chunk_elements: int = 1_000_000
 
@@ -125,7 +143,7 @@ class SearchConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"SearchConfig.{name} must be positive, found {value!r}")
-        for name in ("max_penetration", "cost_radius"):
+        for name in ("max_penetration", "cost_radius", "squeeze_angle_deg", "squeeze_margin"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"SearchConfig.{name} must be >= 0 m, found {value!r}")
@@ -181,6 +199,9 @@ class Reorientation:
     n_evaluated : int
         (candidate, segment) pairs whose least distance was evaluated exactly (the rest were
         decided by bounds or certificates); the brute-force reference reports all valid pairs.
+    penetration_bound : float
+        The feasibility bound used, m: ``max_penetration``, or higher where no rotation up to
+        ``squeeze_angle_deg`` met it (see :class:`SearchConfig`).
     """
 
     R: np.ndarray
@@ -199,6 +220,7 @@ class Reorientation:
     distance_before: np.ndarray
     distance_after: np.ndarray
     n_evaluated: int
+    penetration_bound: float = 0.001
 
 
 class _Problem:
@@ -534,11 +556,12 @@ def _pick(values: np.ndarray, mask: np.ndarray, angle: np.ndarray) -> int:
 
 
 def _identity_result(prob: _Problem, d0: np.ndarray, warnings: list[str]) -> Reorientation:
-    return _result(prob, 0, d0, d0, np.zeros(16, bool), 0.0, 0.0, True, 1, warnings, 1)
+    return _result(prob, 0, d0, d0, np.zeros(16, bool), 0.0, 0.0, True, 1, warnings, 1,
+                   prob.config.max_penetration)  # fmt: skip
 
 
 def _result(prob, j, d_before, d_after, S, cost_b, cost_a, feasible, n_feasible, warnings,
-            n_eval) -> Reorientation:  # fmt: skip
+            n_eval, bound) -> Reorientation:  # fmt: skip
     R = prob.cands.R[j].copy()
     T = make_transform(R, prob.pivot - R @ prob.pivot)
     return Reorientation(
@@ -558,7 +581,41 @@ def _result(prob, j, d_before, d_after, S, cost_b, cost_a, feasible, n_feasible,
         distance_before=d_before.copy(),
         distance_after=d_after.copy(),
         n_evaluated=int(n_eval),
+        penetration_bound=float(bound),
     )
+
+
+def _squeeze_bound(least: float, config: SearchConfig, warnings: list[str]) -> float:
+    """The feasibility bound given the least penetration within ``squeeze_angle_deg``."""
+    if config.squeeze_angle_deg <= 0 or least <= config.max_penetration:
+        return config.max_penetration
+    bound = least + config.squeeze_margin
+    warnings.append(
+        f"no rotation up to {config.squeeze_angle_deg:g}° keeps the object within "
+        f"{config.max_penetration * 1000:.1f} mm of the hand's surface (least "
+        f"{least * 1000:.1f} mm: the measured fingers squeeze it); the penetration bound was "
+        f"raised to {bound * 1000:.1f} mm"
+    )
+    return bound
+
+
+def _least_small_penetration(prob: _Problem, pen0: float) -> float:
+    """Exact least penetration among the candidates up to ``squeeze_angle_deg``."""
+    cfg = prob.config
+    if cfg.squeeze_angle_deg <= 0 or pen0 <= cfg.max_penetration:
+        return pen0  # the bound stays: the measured pose already meets it
+    small = np.flatnonzero(prob.cands.angle <= np.radians(cfg.squeeze_angle_deg) + 1e-12)
+    segs = np.flatnonzero(prob.valid)
+    J, S = np.repeat(small, segs.size), np.tile(segs, small.size)
+    # Only pairs whose centre bound allows a point inside the segment can penetrate; for
+    # those the points within 0 of the surface are evaluated exactly (ball_eval, band 0).
+    lb, _ = prob.centre_bound(J, S)
+    v = np.full(J.shape[0], np.inf)
+    close = np.flatnonzero(lb < 0.0)
+    if close.size:
+        v[close], _ = prob.ball_eval(J[close], S[close], np.zeros(close.size))
+    depth = np.maximum(0.0, -v).reshape(small.size, segs.size).max(axis=1)
+    return float(depth.min())
 
 
 def _prologue(
@@ -642,7 +699,8 @@ def reorient(
     d0, arg0, S, warnings, stop = _prologue(prob, touched)
     if stop:
         return _identity_result(prob, d0, warnings)
-    cands, N, max_pen, valid = prob.cands, prob.N, config.max_penetration, prob.valid
+    max_pen = _squeeze_bound(_least_small_penetration(prob, float(_pen(d0))), config, warnings)
+    cands, N, valid = prob.cands, prob.N, prob.valid
     n_axes, n_steps = len(cands.axes), cands.n_steps
 
     # Per candidate and segment: the least distance where known (dval, exact), else a lower
@@ -813,7 +871,7 @@ def reorient(
         complete(np.array([j]), valid)
         n_eval = int(exact.sum())
         return _result(prob, j, d0, dval[j], S, _cost(d0, S, prob.w), cost[j], True, n_feasible,
-                       warnings, n_eval)  # fmt: skip
+                       warnings, n_eval, max_pen)  # fmt: skip
 
     # Nothing feasible: the least penetration. Where a certificate proved a candidate
     # infeasible only a lower bound is known; those that could still beat (or tie) the least
@@ -832,7 +890,7 @@ def reorient(
     n_eval = int(exact.sum())
     warnings.append(_infeasible_warning(config, float(pen[j])))
     return _result(prob, j, d0, dval[j], S, _cost(d0, S, prob.w), _cost(dval[j], S, prob.w),
-                   False, 0, warnings, n_eval)  # fmt: skip
+                   False, 0, warnings, n_eval, max_pen)  # fmt: skip
 
 
 def reorient_brute_force(
@@ -855,13 +913,15 @@ def reorient_brute_force(
     for j in range(prob.N):
         dmin[j] = prob.candidate_distances(j).min(axis=1)
     pen = _pen(dmin)
-    feasible = pen <= config.max_penetration
-    cost = _cost(dmin, S, prob.w)
     angle = prob.cands.angle
+    small = angle <= np.radians(config.squeeze_angle_deg) + 1e-12
+    bound = _squeeze_bound(float(pen[small].min()), config, warnings)
+    feasible = pen <= bound
+    cost = _cost(dmin, S, prob.w)
     if feasible.any():
         j = _pick(cost, feasible, angle)
         return _result(prob, j, d0, dmin[j], S, cost[0], cost[j], True, int(feasible.sum()),
-                       warnings, prob.N * int(prob.valid.sum()))  # fmt: skip
+                       warnings, prob.N * int(prob.valid.sum()), bound)  # fmt: skip
     j = _pick(pen, np.ones(prob.N, bool), angle)
     warnings.append(_infeasible_warning(config, float(pen[j])))
     return _result(
@@ -876,4 +936,5 @@ def reorient_brute_force(
         0,
         warnings,
         prob.N * int(prob.valid.sum()),
+        bound,
     )
