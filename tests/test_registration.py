@@ -435,3 +435,46 @@ def test_a_block_nearly_as_wide_as_tall_is_not_fitted_turned_over():
     assert abs(loose.T_W_O[:3, 2] @ [0.0, 0.0, 1.0]) < 0.1  # without the rule: turned over
     with pytest.raises(ConfigError, match="support_slack"):
         RegistrationConfig(support_slack=-0.001)
+
+
+def test_a_cap_on_its_jar_is_found_with_the_stack_top_and_the_fingertips():
+    # No taken region (the cap was turned in place): fitted only on the table, the cap has
+    # nowhere to go and the jar wins; raised to the top under the fingertips, and chosen by
+    # the fingertips' nearness, the cap is found on its jar.
+    jar_h, cap_h, r_cap = 0.095, 0.026, 0.035
+    jar = trimesh.creation.cylinder(radius=r_cap - 0.003, height=jar_h, sections=48)
+    cap = trimesh.creation.cylinder(radius=r_cap, height=cap_h, sections=48)
+    T_jar = make_transform(np.eye(3), [0.02, 0.05, jar_h / 2])
+    T_cap = make_transform(rot_z(0.3), [0.02, 0.05, jar_h + cap_h / 2])
+    g = np.array([0.02, 0.05, 0.0])
+    pts = _render([_posed(jar, T_jar), _posed(cap, T_cap)], target=g, size=(640, 480), f=525.0,
+                  noise=0.0005, rng=15)  # fmt: skip
+    plane = fit_table_plane(pts, rng=0)
+    models = {"jar": oriented_points_from_mesh(jar), "cap": oriented_points_from_mesh(cap)}
+    ang = np.linspace(0, 2 * np.pi, 4, endpoint=False)
+    tips = g + np.column_stack([(r_cap + 0.008) * np.cos(ang), (r_cap + 0.008) * np.sin(ang),
+                                np.full(4, jar_h + cap_h / 2)])  # fmt: skip
+    top = jar_h + cap_h
+    flat = localize_best(models, pts, g, CAMERA, plane)
+    assert flat.name == "jar"
+    choice = localize_best(models, pts, g, CAMERA, plane, top_height=top, stacked=True,
+                           near_W=tips)  # fmt: skip
+    assert choice.name == "cap" and choice.result.converged
+    centre = (
+        choice.result.T_W_O[:3, :3] @ models["cap"].points.mean(axis=0) + choice.result.T_W_O[:3, 3]
+    )
+    assert np.linalg.norm(centre - T_cap[:3, 3]) < 0.0015
+    assert abs(choice.result.T_W_O[:3, 2] @ [0.0, 0.0, 1.0]) > 0.999
+    with pytest.raises(GrasptraceError, match="top_height"):
+        localize(models["cap"], pts, g, CAMERA, plane, stacked=True)
+    # In this noise draw the cap's fit dithers between neighbouring matches at the last σ:
+    # counted as converged it is found, otherwise the jar is kept.
+    pts = _render([_posed(jar, T_jar), _posed(cap, T_cap)], target=g, size=(640, 480), f=525.0,
+                  noise=0.0005, rng=17)  # fmt: skip
+    plane = fit_table_plane(pts, rng=0)
+    kw = {"top_height": top, "stacked": True, "near_W": tips}
+    assert localize_best(models, pts, g, CAMERA, plane, **kw).name == "cap"
+    strict = RegistrationConfig(dither_iterations=10**6)
+    assert localize_best(models, pts, g, CAMERA, plane, strict, **kw).name == "jar"
+    with pytest.raises(ConfigError, match="dither_iterations"):
+        RegistrationConfig(dither_iterations=0)
