@@ -329,8 +329,12 @@ def test_localize_best_on_the_points_that_are_gone():
               "key": oriented_points_from_mesh(key_mesh)}  # fmt: skip
     g = np.zeros(3)
     whole = localize_best(models, before, g, CAMERA, plane, top_height=key[2])
-    assert whole.name == "holder"
-    assert _box_errors(T_key, whole.results["key"].T_W_O)[0] > 0.005
+    # On the whole image no fit of either model reaches the measured top (the key's are
+    # pulled onto the holder's walls): none converges, and the key's resting pose that
+    # matches the top is kept, unconfirmed.
+    assert whole.name == "key" and not whole.result.converged
+    assert any("kept the resting pose" in w for w in whole.results["key"].warnings)
+    assert not whole.results["holder"].converged
     is_gone = before[:, 2] > hold[2] + 0.004
     gone, stayed = before[is_gone], before[~is_gone]
     choice = localize_best(models, gone, g, CAMERA, plane, top_height=key[2], occluders_W=stayed)

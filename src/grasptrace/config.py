@@ -53,8 +53,8 @@ class LocalizationConfig:
         edge-on breaks into pieces a few cells apart].
     stack_radius : float
         Without a taken region, the height of what stands under the grasping fingertips is
-        read within this horizontal distance of their centroid, m [ours]; the object is then
-        fitted up to that top as well (it may stand on another object).
+        read within this horizontal distance of each, m [ours]; the object is then fitted up
+        to the tallest as well (it may stand on another object).
     hand_search_radius : float
         Without a usable difference, the object is searched for within this distance of the
         hand at the grasp frame, m [ours].

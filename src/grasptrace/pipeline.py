@@ -264,10 +264,25 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
         tips = track.keypoints_W[st.grasp_frame_index, list(TIP_INDICES)]
         tips = tips[np.all(np.isfinite(tips), axis=1)]
         if tips.shape[0]:
-            top = _top_under(scene.before.points_W, scene.plane, tips.mean(axis=0),
-                             config.localization.stack_radius)  # fmt: skip
+            # The tallest thing under any fingertip (a thumb pressed on a key's side stands
+            # by the key's top, the curled fingers over the table).
+            pts_b = scene.before.points_W
+            tops = [_top_under(pts_b, scene.plane, tip, config.localization.stack_radius)
+                    for tip in tips]  # fmt: skip
+            tops = [h for h in tops if h is not None]
+            top = max(tops) if tops else None
             stacked = top is not None and top > 0.01
             top = top if stacked else None
+            if stacked:
+                # The gross position: under the top points near the fingertips (a thin key
+                # held by its side lies 3-4 cm from the hand's centre).
+                h = scene.plane.heights(pts_b)
+                d = pts_b[:, None, :] - tips[None]
+                d = d - (d @ scene.plane.normal)[..., None] * scene.plane.normal
+                near = np.any(np.einsum("ijk,ijk->ij", d, d) <= config.localization.stack_radius**2,
+                              axis=1)  # fmt: skip
+                high = pts_b[near & (h >= top - 0.01)].mean(axis=0)
+                gross = high - scene.plane.normal * float(scene.plane.heights(high[None])[0])
         else:
             tips = None
     cam = scene.before.camera_center_W

@@ -119,6 +119,9 @@ class RegistrationConfig:
         When :func:`localize` is told the height of the object's top (from the elevation
         difference), only the fits whose top is within this of the best-matching one compete,
         metres [ours: a key standing in a holder is not fitted lying flat].
+    top_height_tolerance : float
+        ... and fits whose top misses it by more than this do not count at all, metres
+        [ours: 1.5 cm]; when none is left, the resting pose whose top matches is kept.
     support_slack : float
         With the top height known, only the fits whose lowest point comes within this of the
         lowest-resting one compete too, metres [ours: a block whose width and height differ
@@ -149,6 +152,7 @@ class RegistrationConfig:
     align_yaw_to_scene: bool = True
     yaw_offsets_deg: tuple[float, ...] = (0.0,)
     top_height_slack: float = 0.005
+    top_height_tolerance: float = 0.015
     support_slack: float = 0.001
 
     def __post_init__(self) -> None:
@@ -170,7 +174,8 @@ class RegistrationConfig:
                 f"RegistrationConfig: expected sigma_end <= sigma_start, found "
                 f"{self.sigma_end} > {self.sigma_start}"
             )
-        for name in ("normal_weight", "top_height_slack", "support_slack"):
+        for name in ("normal_weight", "top_height_slack", "support_slack",
+                     "top_height_tolerance"):  # fmt: skip
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"RegistrationConfig.{name}: expected >= 0, found {v}")
@@ -607,6 +612,7 @@ class _Starts:
     frac: np.ndarray
     accepted: np.ndarray
     warnings: tuple[str, ...]
+    score_at: object = None  # T_W_O (4, 4) -> the score of the model posed there
 
 
 def _fit_starts(
@@ -651,7 +657,11 @@ def _fit_starts(
         key = cost
     else:
         key = np.array([s.rms_truncated for s in scores])
-    return _Starts(fits, scores, key, frac, accepted, warnings)
+
+    def score_at(T: np.ndarray):
+        return _score(T, P, N, tree, snormals, scene, camera, cfg, occ)
+
+    return _Starts(fits, scores, key, frac, accepted, warnings, score_at)
 
 
 def _result(starts: _Starts, best: int, cfg: RegistrationConfig) -> RegistrationResult:
@@ -976,20 +986,36 @@ def _register_by_top(
     tops = np.array([(apply_transform(f.T, model.points) @ up).max() - height for f in fits])
     miss = np.abs(tops - top_height)
     ok = starts.accepted & np.array([f.level_converged for f in fits])  # converged fits
+    # A fit whose top misses the measured one by far fits something else (a key laid flat on
+    # the holder it stood in).
+    ok &= miss <= cfg.top_height_tolerance
     if not ok.any():
         # [ours] No fit held (a thin blade seen edge-on leaves a few points, too few for the
         # model's visible side): the resting pose whose top matches the region's is the best
         # guess, better than a fit that wandered off without support.
-        init_tops = np.array([(apply_transform(T, model.points) @ up).max() - height
-                              for T in inits])  # fmt: skip
-        best = int(np.argmin(np.abs(init_tops - top_height)))
+        posed = [apply_transform(T, model.points) @ up - height for T in inits]
+        init_miss = np.abs(np.array([p.max() for p in posed]) - top_height)
+        # Standing on the table beats floating on a guessed stack when both reach the top.
+        on_table = np.array([abs(p.min()) <= cfg.table_clearance for p in posed])
+        pool = on_table & (init_miss <= cfg.top_height_tolerance)
+        pool = pool if pool.any() else np.ones(len(inits), dtype=bool)
+        best = int(np.flatnonzero(pool)[np.argmin(init_miss[pool])])
+        init_tops = np.array([p.max() for p in posed])
         why = fits[best].failed or "no start converged with enough inliers"
+        sc = starts.score_at(inits[best])  # what the data say of the pose kept
         return dataclasses.replace(
             _result(starts, best, cfg),
             T_W_O=inits[best].copy(),
+            converged=False,
+            rms=sc.rms,
+            inlier_fraction=sc.inlier_fraction,
+            cost=sc.cost,
+            n_visible=sc.n_visible,
+            n_inliers=sc.n_inliers,
+            rms_truncated=sc.rms_truncated,
             warnings=starts.warnings + (
                 f"3DTM found no fit ({why}): kept the resting pose whose top "
-                f"({init_tops[best] * 1000:.0f} mm) matches the taken region's "
+                f"({init_tops[best] * 1000:.0f} mm) matches the measured one "
                 f"({top_height * 1000:.0f} mm)",
             ),
         )  # fmt: skip
@@ -1027,6 +1053,18 @@ def _coverage(
     ok = np.isfinite(d)
     z = np.einsum("ij,ij->i", n[j[ok]], scene[ok] - p[j[ok]])
     return float((np.abs(z) < cfg.inlier_k * cfg.sigma_end).sum() / scene.shape[0])
+
+
+def _remoteness(result: RegistrationResult, model: OrientedPoints, near_W) -> float:
+    """Mean distance of the points ``near_W`` to the fitted model's surface (0 without them)."""
+    if near_W is None:
+        return 0.0
+    near = np.asarray(near_W, dtype=float).reshape(-1, 3)
+    near = near[np.all(np.isfinite(near), axis=1)]
+    if near.shape[0] == 0:
+        raise GrasptraceError("near_W: expected finite points, found none")
+    surface = apply_transform(result.T_W_O, model.points)
+    return float(cKDTree(surface).query(near)[0].mean())
 
 
 def localize_best(
@@ -1091,22 +1129,22 @@ def localize_best(
     if top_height is not None and not any(r.converged for r in results.values()):
         # [ours] No model fitted: the one whose (fallback) pose best matches the taken
         # region's top height, rather than the best of meaningless scores.
-        def top_miss(k: str) -> float:
-            top = (apply_transform(results[k].T_W_O, models[k].points) @ up).max() - height
-            return abs(float(top) - top_height)
+        def rank(k: str) -> tuple:
+            h = apply_transform(results[k].T_W_O, models[k].points) @ up - height
+            miss = abs(float(h.max()) - top_height)
+            # reaching the top, standing on the table, what the data confirm, then nearest
+            # the fingertips
+            far = miss > cfg.top_height_tolerance
+            floating = abs(float(h.min())) > cfg.table_clearance
+            return (far, floating, -results[k].inlier_fraction,
+                    _remoteness(results[k], models[k], near_W), miss)  # fmt: skip
 
-        best = min(results, key=top_miss)
+        best = min(results, key=rank)
     elif near_W is not None and any(r.converged for r in results.values()):
-        near = np.asarray(near_W, dtype=float).reshape(-1, 3)
-        near = near[np.all(np.isfinite(near), axis=1)]
-        if near.shape[0] == 0:
-            raise GrasptraceError("near_W: expected finite points, found none")
-
-        def remoteness(k: str) -> float:
-            surface = apply_transform(results[k].T_W_O, models[k].points)
-            return float(cKDTree(surface).query(near)[0].mean())
-
-        best = min((k for k in results if results[k].converged), key=remoteness)
+        best = min(
+            (k for k in results if results[k].converged),
+            key=lambda k: _remoteness(results[k], models[k], near_W),
+        )
     else:
         best = max(results, key=lambda k: (results[k].converged, scores[k]))
     warnings: tuple[str, ...] = ()

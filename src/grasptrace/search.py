@@ -9,8 +9,9 @@ measured pose is at most ``cost_radius`` (``d_s``: the segment's least surface d
 object at the candidate pose). Ties go to the smaller angle, then to the lower candidate index.
 If no candidate is feasible the least penetration is chosen, with a warning. [ours] When no
 candidate up to ``squeeze_angle_deg`` meets ``max_penetration`` (the measured fingers squeeze
-the object, which no rotation undoes), the bound is raised to the least penetration among them
-plus ``squeeze_margin`` first; that least penetration is found exactly with the same bounds.
+the object, which no rotation undoes), the search is repeated with the bound raised to the
+least penetration among them plus ``squeeze_margin``; that least penetration is found exactly
+with the same bounds. Where a small rotation is feasible this costs nothing.
 
 Every candidate is decided (the paper's direct search), with exact bounds that skip work without
 changing the answer. For a pair (candidate, segment) with least surface distance d:
@@ -699,7 +700,28 @@ def reorient(
     d0, arg0, S, warnings, stop = _prologue(prob, touched)
     if stop:
         return _identity_result(prob, d0, warnings)
-    max_pen = _squeeze_bound(_least_small_penetration(prob, float(_pen(d0))), config, warnings)
+    res = _search(prob, d0, arg0, S, warnings, config.max_penetration, squeeze=True)
+    if res is None:
+        # [ours] No rotation up to squeeze_angle_deg meets the bound: raise it to the least
+        # penetration among them (plus the margin) and search again.
+        least = _least_small_penetration(prob, float(_pen(d0)))
+        bound = _squeeze_bound(least, config, warnings)
+        res = _search(prob, d0, arg0, S, warnings, bound, squeeze=False)
+    return res
+
+
+def _search(
+    prob: _Problem,
+    d0: np.ndarray,
+    arg0: np.ndarray,
+    S: np.ndarray,
+    warnings: list[str],
+    max_pen: float,
+    squeeze: bool,
+) -> Reorientation | None:
+    """The direct search with penetration bound ``max_pen``; None when ``squeeze`` and no
+    candidate up to ``squeeze_angle_deg`` is feasible (the caller raises the bound)."""
+    config = prob.config
     cands, N, valid = prob.cands, prob.N, prob.valid
     n_axes, n_steps = len(cands.axes), cands.n_steps
 
@@ -801,6 +823,10 @@ def reorient(
         lbound[J] = lb_k
 
     feasible = ~proved
+    if squeeze and config.squeeze_angle_deg > 0:
+        small = cands.angle <= np.radians(config.squeeze_angle_deg) + 1e-12
+        if not feasible[small].any():
+            return None
     n_feasible = int(feasible.sum())
     angle = cands.angle
     n_eval = 0
