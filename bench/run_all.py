@@ -30,6 +30,7 @@ BENCHES: dict[str, tuple[list[str], list[str]]] = {
     "report": ([], ["--repeat", "1"]),
     "batch": ([], ["-n", "4"]),
     "long": ([], ["--minutes", "5"]),
+    "end_to_end": ([], ["--runs", "1"]),
     "accuracy": ([], ["--n", "4", "--leaf-n", "1", "--paper-n", "1", "--screw-n", "1"]),
 }
 
