@@ -308,6 +308,7 @@ class Variant:
     require_contact: bool = False  # an object that moved was touched: draw the nearest in
     cost_slack: float = 0.0  # candidates within this of the least cost count as ties, m
     keep_radius: float = 0.0  # segments within this (but not in the cost) must stay within it
+    radius_plus_pen: bool = False  # the cost radius grows by the measured pose's penetration
     adapt_deg: float = 0.0  # >0: the bound rises to the least penetration within this angle
     adapt_margin: float = 0.0005  # ... plus this, m
 
@@ -319,7 +320,10 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) ->
     w = np.asarray(SEGMENT_WEIGHTS, dtype=float)
     d0 = D[0]
     valid = np.isfinite(d0)
-    S = valid & (d0 <= v.cost_radius)
+    radius = v.cost_radius
+    if v.radius_plus_pen:
+        radius += max(0.0, -float(d0[valid].min()))
+    S = valid & (d0 <= radius)
     if not S.any() and v.require_contact and moved and d0[valid].min() < 0.05:
         S = valid & (d0 <= d0[valid].min() + v.cost_radius)
     if not S.any():
@@ -831,6 +835,27 @@ VARIANTS: dict[str, Variant] = {
     },
     "r7 contact adapt12": Variant(
         cost_radius=0.007, require_contact=True, adapt_deg=12.0, adapt_margin=0.0005
+    ),
+    "default plus": Variant(
+        cost_radius=0.01,
+        adapt_deg=12.0,
+        adapt_margin=0.0005,
+        require_contact=True,
+        radius_plus_pen=True,
+    ),
+    "r5 plus": Variant(
+        cost_radius=0.005,
+        adapt_deg=12.0,
+        adapt_margin=0.0005,
+        require_contact=True,
+        radius_plus_pen=True,
+    ),
+    "r7 plus": Variant(
+        cost_radius=0.007,
+        adapt_deg=12.0,
+        adapt_margin=0.0005,
+        require_contact=True,
+        radius_plus_pen=True,
     ),
     # Needs a change of search.py's cost (two-sided attraction, a small-rotation prior):
     "r10 two-sided angle0.1": Variant(cost_radius=0.01, two_sided=True, angle_weight=0.1),
