@@ -426,3 +426,24 @@ def test_a_touched_object_draws_the_nearest_segments_in():
 
 def away_min(segs, P):
     return float(segment_surface_distances(segs, P)[0].min())
+
+
+def test_the_cost_radius_widens_by_the_measured_penetration():
+    # A finger 4 mm inside one face of a slab and the thumb 12 mm off the other: the tracker
+    # error that pushed the finger in moved the thumb away, so the thumb enters the cost.
+    w, r = 0.012, 0.008
+    x = np.linspace(-0.06, 0.06, 31)
+    X, Z = np.meshgrid(x, x)
+    P = np.vstack(
+        [np.column_stack([X.ravel(), np.full(X.size, s * w / 2), Z.ravel()]) for s in (-1, 1)]
+    )
+    a = np.array([[0.0, -w / 2 - r - 0.012, 0.0], [0.0, w / 2 + r - 0.004, 0.0]])
+    segs = _two_capsules(a, a + [0.0, 0.0, 0.015], r)
+    pivot = np.array([0.0, 0.0, 0.12])
+    thumb, index = hand.SEGMENT_INDEX["thumb_dist"], hand.SEGMENT_INDEX["index_dist"]
+    narrow = reorient(segs, pivot, P, SearchConfig(widen_by_penetration=False))
+    assert narrow.cost_segments[index] and not narrow.cost_segments[thumb]
+    res = reorient(segs, pivot, P)
+    assert res.cost_segments[index] and res.cost_segments[thumb]
+    assert res.distance_after[thumb] < narrow.distance_after[thumb]
+    _assert_same(res, reorient_brute_force(segs, pivot, P))
