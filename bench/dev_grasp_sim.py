@@ -769,13 +769,12 @@ VARIANTS: dict[str, Variant] = {
     "nosearch": Variant(search=False),
     "paper": Variant(),
     # SearchConfig's defaults (--check compares this one with search.reorient)
-    "default": Variant(cost_radius=0.01, adapt_deg=12.0, adapt_margin=0.0005, radius_plus_pen=True),
+    "default": Variant(cost_radius=0.01, adapt_deg=12.0, adapt_margin=0.0005),
     "default contact": Variant(
         cost_radius=0.01,
         adapt_deg=12.0,
         adapt_margin=0.0005,
         require_contact=True,
-        radius_plus_pen=True,
     ),
     "r10": Variant(cost_radius=0.01),
     "r10 pen2": Variant(cost_radius=0.01, max_penetration=0.002),

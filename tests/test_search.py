@@ -443,7 +443,9 @@ def test_the_cost_radius_widens_by_the_measured_penetration():
     thumb, index = hand.SEGMENT_INDEX["thumb_dist"], hand.SEGMENT_INDEX["index_dist"]
     narrow = reorient(segs, pivot, P, SearchConfig(widen_by_penetration=False))
     assert narrow.cost_segments[index] and not narrow.cost_segments[thumb]
-    res = reorient(segs, pivot, P)
+    wide = SearchConfig(widen_by_penetration=True)
+    res = reorient(segs, pivot, P, wide)
     assert res.cost_segments[index] and res.cost_segments[thumb]
     assert res.distance_after[thumb] < narrow.distance_after[thumb]
-    _assert_same(res, reorient_brute_force(segs, pivot, P))
+    _assert_same(res, reorient_brute_force(segs, pivot, P, wide))
+    assert np.array_equal(reorient(segs, pivot, P).cost_segments, narrow.cost_segments)

@@ -5,14 +5,14 @@ keypoint input), ``p' = pivot + R (p - pivot)``, over the 4,161 candidate rotati
 :mod:`grasptrace.rotations`. A candidate is feasible when no object point lies deeper than
 ``max_penetration`` inside any valid segment. Among feasible candidates the one of least cost
 ``sum_s w_s * max(d_s, 0)`` is chosen, over the segments ``s`` whose surface distance in the
-measured pose is at most ``cost_radius`` (plus that pose's deepest penetration [ours]; ``d_s``
-is the segment's least surface distance to the object at the candidate pose). Ties go to the
-smaller angle, then to the lower candidate index. If no candidate is feasible the least
-penetration is chosen, with a warning. [ours] When no candidate up to ``squeeze_angle_deg``
-meets ``max_penetration`` (the measured fingers squeeze the object, which no rotation undoes),
-the search is repeated with the bound raised to the least penetration among them plus
-``squeeze_margin``; that least penetration is found exactly with the same bounds. Where a small
-rotation is feasible this costs nothing.
+measured pose is at most ``cost_radius`` (optionally plus that pose's deepest penetration
+[ours]; ``d_s`` is the segment's least surface distance to the object at the candidate pose).
+Ties go to the smaller angle, then to the lower candidate index. If no candidate is feasible
+the least penetration is chosen, with a warning. [ours] When no candidate up to
+``squeeze_angle_deg`` meets ``max_penetration`` (the measured fingers squeeze the object,
+which no rotation undoes), the search is repeated with the bound raised to the least
+penetration among them plus ``squeeze_margin``; that least penetration is found exactly with
+the same bounds. Where a small rotation is feasible this costs nothing.
 
 Every candidate is decided (the paper's direct search), with exact bounds that skip work without
 changing the answer. For a pair (candidate, segment) with least surface distance d:
@@ -115,10 +115,11 @@ class SearchConfig:
         The cost radius grows by the measured pose's deepest penetration [ours: the tracker
         error that pushed a finger that deep into the object may have moved the opposing
         thumb as far from it: a thumb 12 mm off with the fingers 4 mm deep was left out of the
-        cost and ended beyond the tolerance, labelled `unknown`. On three development sets
-        power/precision rose by one grasp each, 89.9 -> 91.1 %, 90.8 -> 92.3 %, 95.4 ->
-        96.9 %; leaf accuracy 83.5 -> 79.7 %, 81.5 -> 84.6 %, 89.2 -> 90.8 % (177 of 209 grasps
-        either way)].
+        cost and ended beyond the tolerance, labelled `unknown`. Off by default: on the two
+        unseen leaf suites (131 grasps) it raised power/precision 96.9 -> 99.2 % but lowered
+        leaf accuracy 89.3 -> 85.5 % (the wider cost pulls in fingers held clear: prismatic 3
+        -> 4, fingertip -> composite); on three development sets it gained one grasp of
+        power/precision each and left leaf accuracy the same].
     squeeze_angle_deg : float
         When no candidate rotation up to this angle keeps every object point within
         ``max_penetration`` of the hand's surface, the bound is raised to the least
@@ -143,7 +144,7 @@ class SearchConfig:
     max_deg: float = 60.0
     max_penetration: float = 0.001
     cost_radius: float = 0.01
-    widen_by_penetration: bool = True
+    widen_by_penetration: bool = False
     squeeze_angle_deg: float = 12.0
     squeeze_margin: float = 0.0005
     weights: tuple[float, ...] | None = None
