@@ -839,27 +839,16 @@ VARIANTS: dict[str, Variant] = {
     "r7 contact adapt12": Variant(
         cost_radius=0.007, require_contact=True, adapt_deg=12.0, adapt_margin=0.0005
     ),
-    "default plus": Variant(
-        cost_radius=0.01,
-        adapt_deg=12.0,
-        adapt_margin=0.0005,
-        require_contact=True,
-        radius_plus_pen=True,
-    ),
-    "r5 plus": Variant(
-        cost_radius=0.005,
-        adapt_deg=12.0,
-        adapt_margin=0.0005,
-        require_contact=True,
-        radius_plus_pen=True,
-    ),
-    "r7 plus": Variant(
-        cost_radius=0.007,
-        adapt_deg=12.0,
-        adapt_margin=0.0005,
-        require_contact=True,
-        radius_plus_pen=True,
-    ),
+    **{
+        name: Variant(
+            cost_radius=r,
+            adapt_deg=12.0,
+            adapt_margin=0.0005,
+            require_contact=True,
+            radius_plus_pen=True,
+        )
+        for name, r in (("default plus", 0.01), ("r5 plus", 0.005), ("r7 plus", 0.007))
+    },
     # Needs a change of search.py's cost (two-sided attraction, a small-rotation prior):
     "r10 two-sided angle0.1": Variant(cost_radius=0.01, two_sided=True, angle_weight=0.1),
 }

@@ -994,25 +994,20 @@ def _register_by_top(
         # model's visible side): the resting pose whose top matches the region's is the best
         # guess, better than a fit that wandered off without support.
         posed = [apply_transform(T, model.points) @ up - height for T in inits]
-        init_miss = np.abs(np.array([p.max() for p in posed]) - top_height)
+        init_tops = np.array([p.max() for p in posed])
+        init_miss = np.abs(init_tops - top_height)
         # Standing on the table beats floating on a guessed stack when both reach the top.
         on_table = np.array([abs(p.min()) <= cfg.table_clearance for p in posed])
         pool = on_table & (init_miss <= cfg.top_height_tolerance)
         pool = pool if pool.any() else np.ones(len(inits), dtype=bool)
         best = int(np.flatnonzero(pool)[np.argmin(init_miss[pool])])
-        init_tops = np.array([p.max() for p in posed])
         why = fits[best].failed or "no start converged with enough inliers"
         sc = starts.score_at(inits[best])  # what the data say of the pose kept
         return dataclasses.replace(
             _result(starts, best, cfg),
             T_W_O=inits[best].copy(),
             converged=False,
-            rms=sc.rms,
-            inlier_fraction=sc.inlier_fraction,
-            cost=sc.cost,
-            n_visible=sc.n_visible,
-            n_inliers=sc.n_inliers,
-            rms_truncated=sc.rms_truncated,
+            **{f.name: getattr(sc, f.name) for f in dataclasses.fields(sc)},
             warnings=starts.warnings + (
                 f"3DTM found no fit ({why}): kept the resting pose whose top "
                 f"({init_tops[best] * 1000:.0f} mm) matches the measured one "
