@@ -112,16 +112,25 @@ def _hand_point(track: HandTrack, k: int) -> np.ndarray:
     return np.nanmean(pts, axis=0)
 
 
-def _top_under(points_W: np.ndarray, plane, at_W: np.ndarray, radius: float) -> float | None:
-    """Height of what stands under ``at_W`` (95th percentile of the range points within
-    ``radius`` of it horizontally), m above the table; None with fewer than 10 points."""
+def _stack_under(points_W: np.ndarray, plane, tips_W: np.ndarray, radius: float):
+    """What stands under the fingertips: ``(top, gross_W)`` or None.
+
+    ``top``: the tallest, over the tips, of the 95th-percentile height (m above the table) of
+    the range points within ``radius`` of a tip horizontally (tips with fewer than 10 such
+    points say nothing); ``gross_W``: on the table under the mean of the points near any tip
+    that reach within 1 cm of that top. None when nothing 1 cm high stands there.
+    """
     h = plane.heights(points_W)
-    d = points_W - at_W
-    d = d - np.outer(d @ plane.normal, plane.normal)
-    near = np.einsum("ij,ij->i", d, d) <= radius**2
-    if near.sum() < 10:
+    d = points_W[:, None, :] - tips_W[None]  # (n, k, 3)
+    d = d - (d @ plane.normal)[..., None] * plane.normal
+    near = np.einsum("ijk,ijk->ij", d, d) <= radius**2  # (n, k)
+    tops = [np.percentile(h[near[:, j]], 95) for j in range(near.shape[1])
+            if near[:, j].sum() >= 10]  # fmt: skip
+    if not tops or max(tops) <= 0.01:
         return None
-    return float(np.percentile(h[near], 95))
+    top = float(max(tops))
+    high = points_W[near.any(axis=1) & (h >= top - 0.01)].mean(axis=0)
+    return top, high - plane.normal * float(plane.heights(high[None])[0])
 
 
 def _world_points(model: OrientedPoints, T_W_O: np.ndarray) -> OrientedPoints:
@@ -265,24 +274,13 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
         tips = tips[np.all(np.isfinite(tips), axis=1)]
         if tips.shape[0]:
             # The tallest thing under any fingertip (a thumb pressed on a key's side stands
-            # by the key's top, the curled fingers over the table).
-            pts_b = scene.before.points_W
-            tops = [_top_under(pts_b, scene.plane, tip, config.localization.stack_radius)
-                    for tip in tips]  # fmt: skip
-            tops = [h for h in tops if h is not None]
-            top = max(tops) if tops else None
-            stacked = top is not None and top > 0.01
-            top = top if stacked else None
-            if stacked:
-                # The gross position: under the top points near the fingertips (a thin key
-                # held by its side lies 3-4 cm from the hand's centre).
-                h = scene.plane.heights(pts_b)
-                d = pts_b[:, None, :] - tips[None]
-                d = d - (d @ scene.plane.normal)[..., None] * scene.plane.normal
-                near = np.any(np.einsum("ijk,ijk->ij", d, d) <= config.localization.stack_radius**2,
-                              axis=1)  # fmt: skip
-                high = pts_b[near & (h >= top - 0.01)].mean(axis=0)
-                gross = high - scene.plane.normal * float(scene.plane.heights(high[None])[0])
+            # by the key's top, the curled fingers over the table); the gross position under
+            # it (a thin key held by its side lies 3-4 cm from the hand's centre).
+            stack = _stack_under(scene.before.points_W, scene.plane, tips,
+                                 config.localization.stack_radius)  # fmt: skip
+            if stack is not None:
+                stacked = True
+                top, gross = stack
         else:
             tips = None
     cam = scene.before.camera_center_W

@@ -983,8 +983,8 @@ def _register_by_top(
         raise GrasptraceError(f"top_height: expected a finite height in m, found {top_height}")
     starts = _fit_starts(model, crop, inits, camera, cfg, occluders_W)
     fits = starts.fits
-    tops = np.array([(apply_transform(f.T, model.points) @ up).max() - height for f in fits])
-    miss = np.abs(tops - top_height)
+    heights = [apply_transform(f.T, model.points) @ up - height for f in fits]
+    miss = np.abs(np.array([h.max() for h in heights]) - top_height)
     ok = starts.accepted & np.array([f.level_converged for f in fits])  # converged fits
     # A fit whose top misses the measured one by far fits something else (a key laid flat on
     # the holder it stood in).
@@ -1017,7 +1017,7 @@ def _register_by_top(
     pool = ok.copy()
     pool &= miss <= miss[pool].min() + cfg.top_height_slack
     # ... and of those, the ones resting on the support (the object stood there).
-    gaps = np.array([abs((apply_transform(f.T, model.points) @ up).min() - height) for f in fits])
+    gaps = np.array([abs(h.min()) for h in heights])
     pool &= gaps <= gaps[pool].min() + cfg.support_slack
     best = int(np.flatnonzero(pool)[np.argmin(starts.key[pool])])
     return _result(starts, best, cfg)
@@ -1050,14 +1050,12 @@ def _coverage(
     return float((np.abs(z) < cfg.inlier_k * cfg.sigma_end).sum() / scene.shape[0])
 
 
-def _remoteness(result: RegistrationResult, model: OrientedPoints, near_W) -> float:
-    """Mean distance of the points ``near_W`` to the fitted model's surface (0 without them)."""
-    if near_W is None:
+def _remoteness(
+    result: RegistrationResult, model: OrientedPoints, near: np.ndarray | None
+) -> float:
+    """Mean distance of the points ``near`` (k, 3) to the fitted model's surface (0 without)."""
+    if near is None:
         return 0.0
-    near = np.asarray(near_W, dtype=float).reshape(-1, 3)
-    near = near[np.all(np.isfinite(near), axis=1)]
-    if near.shape[0] == 0:
-        raise GrasptraceError("near_W: expected finite points, found none")
     surface = apply_transform(result.T_W_O, model.points)
     return float(cKDTree(surface).query(near)[0].mean())
 
@@ -1106,6 +1104,12 @@ def localize_best(
     scene, _ = _check_scene(scene_points_W)
     g = _check_vector(gross_position_W, "gross_position_W")
     camera = _check_vector(camera_center_W, "camera_center_W")
+    near = None
+    if near_W is not None:
+        near = np.asarray(near_W, dtype=float).reshape(-1, 3)
+        near = near[np.all(np.isfinite(near), axis=1)]
+        if near.shape[0] == 0:
+            raise GrasptraceError("near_W: expected finite points, found none")
     up, height = _support(g, table_plane)
     centre = g - (g @ up - height) * up
     radius = max(_model_radius(m) for m in models.values())
@@ -1132,13 +1136,13 @@ def localize_best(
             far = miss > cfg.top_height_tolerance
             floating = abs(float(h.min())) > cfg.table_clearance
             return (far, floating, -results[k].inlier_fraction,
-                    _remoteness(results[k], models[k], near_W), miss)  # fmt: skip
+                    _remoteness(results[k], models[k], near), miss)  # fmt: skip
 
         best = min(results, key=rank)
-    elif near_W is not None and any(r.converged for r in results.values()):
+    elif near is not None and any(r.converged for r in results.values()):
         best = min(
             (k for k in results if results[k].converged),
-            key=lambda k: _remoteness(results[k], models[k], near_W),
+            key=lambda k: _remoteness(results[k], models[k], near),
         )
     else:
         best = max(results, key=lambda k: (results[k].converged, scores[k]))

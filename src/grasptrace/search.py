@@ -611,12 +611,14 @@ def _squeeze_bound(least: float, config: SearchConfig, warnings: list[str]) -> f
     return bound
 
 
-def _least_small_penetration(prob: _Problem, pen0: float) -> float:
+def _small(angle: np.ndarray, config: SearchConfig) -> np.ndarray:
+    """Which candidates (by angle, rad) turn by at most ``squeeze_angle_deg``."""
+    return angle <= np.radians(config.squeeze_angle_deg) + 1e-12
+
+
+def _least_small_penetration(prob: _Problem) -> float:
     """Exact least penetration among the candidates up to ``squeeze_angle_deg``."""
-    cfg = prob.config
-    if cfg.squeeze_angle_deg <= 0 or pen0 <= cfg.max_penetration:
-        return pen0  # the bound stays: the measured pose already meets it
-    small = np.flatnonzero(prob.cands.angle <= np.radians(cfg.squeeze_angle_deg) + 1e-12)
+    small = np.flatnonzero(_small(prob.cands.angle, prob.config))
     segs = np.flatnonzero(prob.valid)
     J, S = np.repeat(small, segs.size), np.tile(segs, small.size)
     # Only pairs whose centre bound allows a point inside the segment can penetrate; for
@@ -646,8 +648,8 @@ def _prologue(
             f"segments without geometry (missing keypoints) were left out of the search: {missing}"
         )
     radius = prob.config.cost_radius
-    if prob.config.widen_by_penetration and prob.valid.any():
-        radius += float(_pen(np.where(prob.valid, d0, np.inf)))
+    if prob.config.widen_by_penetration:
+        radius += float(_pen(d0))  # invalid segments are at +inf
     S = prob.valid & (d0 <= radius)
     if not prob.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")
@@ -718,7 +720,7 @@ def reorient(
     if res is None:
         # [ours] No rotation up to squeeze_angle_deg meets the bound: raise it to the least
         # penetration among them (plus the margin) and search again.
-        least = _least_small_penetration(prob, float(_pen(d0)))
+        least = _least_small_penetration(prob)
         bound = _squeeze_bound(least, config, warnings)
         res = _search(prob, d0, arg0, S, warnings, bound, squeeze=False)
     return res
@@ -838,8 +840,7 @@ def _search(
 
     feasible = ~proved
     if squeeze and config.squeeze_angle_deg > 0:
-        small = cands.angle <= np.radians(config.squeeze_angle_deg) + 1e-12
-        if not feasible[small].any():
+        if not feasible[_small(cands.angle, config)].any():
             return None
     n_feasible = int(feasible.sum())
     angle = cands.angle
@@ -954,8 +955,7 @@ def reorient_brute_force(
         dmin[j] = prob.candidate_distances(j).min(axis=1)
     pen = _pen(dmin)
     angle = prob.cands.angle
-    small = angle <= np.radians(config.squeeze_angle_deg) + 1e-12
-    bound = _squeeze_bound(float(pen[small].min()), config, warnings)
+    bound = _squeeze_bound(float(pen[_small(angle, config)].min()), config, warnings)
     feasible = pen <= bound
     cost = _cost(dmin, S, prob.w)
     if feasible.any():
