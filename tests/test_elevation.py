@@ -13,6 +13,7 @@ from grasptrace.elevation import (
     difference_regions,
     elevation_map,
     fit_table_plane,
+    free_space_violation,
     largest_region,
     vanished_points,
 )
@@ -209,6 +210,29 @@ def test_vanished_points_are_those_of_the_moved_object():
         vanished_points(before, m_a, 0.0)
     with pytest.raises(GrasptraceError, match=r"\(m, 3\)"):
         vanished_points(before[:, :2], m_a)
+
+
+def test_free_space_violation_counts_the_cells_seen_below_the_surface():
+    rng = np.random.default_rng(11)
+    table = _table(rng, noise=0.0)
+    box = _box_top((0.05, 0.0), (0.03, 0.03), 0.02)
+    plane = fit_table_plane(table, rng=0)
+    m = elevation_map(np.vstack([_remove_footprint(table, (0.05, 0.0), (0.03, 0.03)), box]),
+                      plane, bounds=(-0.3, -0.2, 0.3, 0.2))  # fmt: skip
+    # the box's own top: seen, not through
+    assert free_space_violation(m, box) == 0.0
+    # the same face 3 cm higher: every cell saw 3 cm lower
+    assert free_space_violation(m, box + [0.0, 0.0, 0.03]) == 1.0
+    assert free_space_violation(m, box + [0.0, 0.0, 0.004]) == 0.0  # within the tolerance
+    # half over the box, half over the bare table at the box's height: half seen through
+    half = _box_top((0.05, 0.0), (0.06, 0.03), 0.02)
+    assert free_space_violation(m, half) == pytest.approx(0.5, abs=0.05)
+    # off the map: no evidence
+    assert free_space_violation(m, box + [1.0, 0.0, 0.0]) == 0.0
+    with pytest.raises(GrasptraceError, match="tolerance"):
+        free_space_violation(m, box, 0.0)
+    with pytest.raises(GrasptraceError, match=r"\(m, 3\)"):
+        free_space_violation(m, box[:, :2])
 
 
 def test_mismatched_maps_raise():

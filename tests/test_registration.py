@@ -419,6 +419,41 @@ def test_no_fit_on_a_few_top_edge_points_keeps_the_resting_pose_that_matches_the
     assert np.linalg.norm(T[:2, 3] - edge.mean(axis=0)[:2]) < 0.002
 
 
+def test_without_a_fit_the_pose_the_camera_saw_through_loses():
+    # A blade standing in its holder: too few top-edge points for any fit. The holder, stood
+    # on its end, reaches the blade's top too and its kept pose overlaps the holder's own top
+    # face, so it explained more points; but the camera saw the holder's top 4 cm below where
+    # that pose puts it, and the before image's map says so.
+    blade = (0.03, 0.003, 0.06)
+    models = {
+        "holder": oriented_points_from_mesh(trimesh.creation.box((0.062, 0.012, 0.02))),
+        "blade": oriented_points_from_mesh(trimesh.creation.box(blade)),
+    }
+    yaw = 0.4
+    u, v = np.array([np.cos(yaw), np.sin(yaw), 0.0]), np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    c = np.array([0.01, 0.02, 0.0])
+    edge = c + np.linspace(-0.013, 0.013, 14)[:, None] * u + [0.0, 0.0, blade[2]]
+    gx, gy = (g.ravel() for g in np.meshgrid(np.arange(-0.018, 0.018, 0.002),
+                                             np.arange(-0.006, 0.006, 0.002)))  # fmt: skip
+    top = (c + gx[:, None] * u + gy[:, None] * v + [0.0, 0.0, 0.02])[np.abs(gy) > 0.002]
+    table = np.column_stack(
+        [np.random.default_rng(3).uniform(-0.2, 0.2, (20000, 2)), np.zeros(20000)]
+    )
+    d = table[:, :2] - c[:2]
+    table = table[~((np.abs(d @ u[:2]) < 0.018) & (np.abs(d @ v[:2]) < 0.006))]
+    pts = np.vstack([table, top, edge])
+    plane = fit_table_plane(table, rng=0)
+    g = edge.mean(axis=0)
+    old = localize_best(models, pts, g, CAMERA, plane, top_height=blade[2])
+    assert old.name == "holder"  # without the map: the more points explained
+    emap = elevation_map(pts, plane, 0.003)
+    choice = localize_best(models, pts, g, CAMERA, plane, top_height=blade[2], free_space=emap)
+    assert choice.name == "blade"
+    assert not any(r.converged for r in choice.results.values())
+    with pytest.raises(ConfigError, match="free_space_tolerance"):
+        RegistrationConfig(free_space_tolerance=0.0)
+
+
 def test_a_block_nearly_as_wide_as_tall_is_not_fitted_turned_over():
     # 48 x 104 x 51 mm: turned 90° about its long axis it fits the visible faces nearly as
     # well, floating 2 mm over the table; with the top height known the resting fit wins.

@@ -526,6 +526,48 @@ def vanished_points(
     return gone
 
 
+def free_space_violation(
+    emap: ElevationMap, points_W: np.ndarray, tolerance: float = 0.005
+) -> float:
+    """How much of a posed surface the range image saw through: the fraction of its cells
+    where the image's highest point lies more than ``tolerance`` below the surface's [ours].
+
+    An object at the pose would show its top (or something above it would): a camera that saw
+    lower, in a cell it observed, contradicts the pose. Cells the image did not observe say
+    nothing.
+
+    Parameters
+    ----------
+    emap : ElevationMap
+        Map of the range image (the "before" image for the object's pose before the task).
+    points_W : (m, 3) float
+        Surface points of the posed model, world frame, metres.
+    tolerance : float
+        Height that counts as seen through, metres (> 0).
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 when the surface covers no observed cell.
+    """
+    pts = np.asarray(points_W, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+        raise GrasptraceError(f"points_W: expected finite (m, 3) points, found shape {pts.shape}")
+    if not np.isfinite(tolerance) or tolerance <= 0:
+        raise GrasptraceError(f"free-space violation: tolerance must be > 0 m, found {tolerance}")
+    p_P = apply_transform(invert_transform(emap.T_W_P), pts)
+    ny, nx = emap.heights.shape
+    ij = np.floor((p_P[:, :2] - emap.origin) / emap.cell).astype(np.int64)
+    inside = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] < ny)
+    flat = ij[inside, 1] * nx + ij[inside, 0]
+    top = np.full(ny * nx, -np.inf)
+    np.maximum.at(top, flat, p_P[inside, 2])
+    cells = np.isfinite(top) & emap.valid.ravel()
+    if not cells.any():
+        return 0.0
+    return float(np.mean(emap.heights.ravel()[cells] < top[cells] - tolerance))
+
+
 def largest_region(
     regions: tuple[Region, ...], kind: str = "taken"
 ) -> tuple[Region | None, tuple[str, ...]]:

@@ -161,6 +161,7 @@ class _Scene:
     plane: object = None
     regions: tuple | None = None
     after_map: ElevationMap | None = None
+    before_map: ElevationMap | None = None
     used_regions: set = field(default_factory=set)
     last_pose: dict = field(default_factory=dict)
 
@@ -192,6 +193,7 @@ def _scene(recording: Recording, seg: Segmentation, config: Config, warnings: li
             loc.min_region_volume, loc.region_join_gap,
         )  # fmt: skip
         scene.after_map = m_after
+        scene.before_map = m_before
     except GrasptraceError as exc:
         warnings.append(f"elevation maps could not be compared: {exc}")
         return scene
@@ -291,6 +293,7 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
     choice = localize_best(
         scene.models, points, gross, cam, scene.plane, config.registration, top_height=top,
         occluders_W=others, stacked=stacked, near_W=tips,
+        free_space=scene.before_map,
     )  # fmt: skip
     if not choice.result.converged:
         sw.append(

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from grasptrace.elevation import TablePlane
+from grasptrace.elevation import ElevationMap, TablePlane, free_space_violation
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.surface import OrientedPoints, normals_from_points
 from grasptrace.transforms import apply_transform, make_transform
@@ -127,6 +127,10 @@ class RegistrationConfig:
         lowest-resting one compete too, metres [ours: a block whose width and height differ
         by 2 mm otherwise fits turned by 90° as well, floating over the table by the
         difference].
+    free_space_tolerance : float
+        When no model fits, a pose that puts the model's surface more than this above what
+        the "before" image saw there is contradicted, metres (see
+        :func:`grasptrace.elevation.free_space_violation`) [ours: 5 mm].
     """
 
     sigma_start: float = 0.03
@@ -154,6 +158,7 @@ class RegistrationConfig:
     top_height_slack: float = 0.005
     top_height_tolerance: float = 0.015
     support_slack: float = 0.001
+    free_space_tolerance: float = 0.005
 
     def __post_init__(self) -> None:
         positive = (
@@ -164,6 +169,7 @@ class RegistrationConfig:
             "min_association_distance",
             "inlier_k",
             "max_rotation_step",
+            "free_space_tolerance",
         )
         for name in positive:
             v = getattr(self, name)
@@ -1071,6 +1077,7 @@ def localize_best(
     occluders_W: np.ndarray | None = None,
     stacked: bool = False,
     near_W: np.ndarray | None = None,
+    free_space: ElevationMap | None = None,
 ) -> ModelChoice:
     """Localize each of several object models and keep the one that fits best [ours].
 
@@ -1093,6 +1100,12 @@ def localize_best(
         converged fits, the model whose surface is nearest to them on average wins [ours: a
         cap turned on its jar is otherwise outscored by the jar, which explains more of the
         range points].
+    free_space : ElevationMap, optional
+        The map of the range image the scene points come from: when no model converged, the
+        kept poses that the image saw through least rank first, after reaching the top and
+        standing on the table [ours: a key standing in its holder gives too few points to
+        fit; the holder's pose raised to the key's top was preferred for the points of the
+        holder it overlaps, though the camera saw below it].
 
     Returns
     -------
@@ -1135,7 +1148,13 @@ def localize_best(
             # the fingertips
             far = miss > cfg.top_height_tolerance
             floating = abs(float(h.min())) > cfg.table_clearance
-            return (far, floating, -results[k].inlier_fraction,
+            seen_through = 0.0
+            if free_space is not None:
+                seen_through = free_space_violation(
+                    free_space, apply_transform(results[k].T_W_O, models[k].points),
+                    cfg.free_space_tolerance,
+                )  # fmt: skip
+            return (far, floating, seen_through, -results[k].inlier_fraction,
                     _remoteness(results[k], models[k], near), miss)  # fmt: skip
 
         best = min(results, key=rank)
