@@ -300,24 +300,23 @@ class _Problem:
         G = np.concatenate(
             [A0, B0, P0, palm_mean[None], 0.5 * (A0 + B0), tri_mean, pieces0]
         )  # (50 + n_pieces, 3)
-        Gr = np.ascontiguousarray(np.matmul(self.cands.R, G.T).transpose(0, 2, 1))
-        self.capA = Gr[:, :15]
-        capB = Gr[:, 15:30]
-        palm_r = Gr[:, 30:34]
-        self.centre_all = Gr[:, 34:50]  # (N, 16, 3): palm's mean corner, bones' middles
-        self.piece_c = Gr[:, 50:]  # (N, n_pieces, 3): the palm's two triangles, bone pieces
-        self.capD = capB - self.capA
-        d = self.capD
-        self.capInv = _inv_or_zero(
-            d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
-        )
-        # Flat, contiguous components (index j * 15 + s - 1) for cheap per-triple gathers.
-        self._cap = np.stack(
-            [*np.moveaxis(self.capA, -1, 0), *np.moveaxis(d, -1, 0), self.capInv]
-        ).reshape(7, -1)
+        # Component-major (3, N, 50 + n_pieces): component c of every candidate's geometry is
+        # one matrix product R[:, c, :] @ G^T, and the per-triple gathers below read
+        # contiguous components.
+        Gc = np.matmul(self.cands.R.transpose(1, 0, 2), G.T)
+        # Bones: start a, direction d = b - a, 1 / |d|^2, flat (index j * 15 + s - 1).
+        cap = np.empty((7, self.N, 15))
+        cap[:3] = Gc[:, :, :15]
+        np.subtract(Gc[:, :, 15:30], cap[:3], out=cap[3:6])
+        dx, dy, dz = cap[3], cap[4], cap[5]
+        cap[6] = _inv_or_zero(dx * dx + dy * dy + dz * dz)
+        self._cap = cap.reshape(7, -1)
+        self._centre = Gc[:, :, 34:50]  # (3, N, 16): palm's mean corner, bones' middles
+        self._piece = Gc[:, :, 50:]  # (3, N, n_pieces): the palm's two triangles, bone pieces
         self._X3 = np.ascontiguousarray(self.X.T)  # (3, m)
+        palm_r = np.moveaxis(Gc[:, :, 30:34], 0, -1)  # (N, 4, 3)
         t1, t2 = _palm_tris(palm_r)
-        self.palmT = np.stack([t1, t2], axis=0).transpose(0, 2, 1).copy()  # (2, 25, N)
+        self.palmT = np.stack([t1.T, t2.T])  # (2, 25, N)
         # Per axis and segment: the largest distance of the bone's ends (the palm's corners)
         # from the axis line through the pivot. A rotation by t about that axis moves every
         # point of the segment by at most 2 sin(t / 2) times it (distance to a line is convex,
@@ -333,6 +332,24 @@ class _Problem:
         palm_perp = np.max(perp(P0), axis=1, keepdims=True)
         self.perp = np.concatenate([palm_perp, cap_perp], axis=1) * (1 + _BALL_SLACK) + 1e-12
         self._tree: cKDTree | None = None
+
+    @property
+    def capA(self) -> np.ndarray:
+        """(N, 15, 3) bone start points of every candidate (relative to the pivot)."""
+        return self._cap[:3].reshape(3, self.N, 15).transpose(1, 2, 0)
+
+    @property
+    def capD(self) -> np.ndarray:
+        """(N, 15, 3) bone directions (end - start) of every candidate."""
+        return self._cap[3:6].reshape(3, self.N, 15).transpose(1, 2, 0)
+
+    def centres(self, J: np.ndarray, S: np.ndarray) -> np.ndarray:
+        """(p, 3) segment centres of pairs (candidate J, segment S)."""
+        return np.stack([self._centre[c][J, S] for c in range(3)], axis=-1)
+
+    def pieces(self, J: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """(p, 3) culling-piece centres of pairs (candidate J, piece P)."""
+        return np.stack([self._piece[c][J, P] for c in range(3)], axis=-1)
 
     @property
     def tree(self) -> cKDTree:
@@ -374,13 +391,8 @@ class _Problem:
         sq1 = _tri_sq(px, py, pz, _fields(self.palmT[0][:, j], True))
         sq2 = _tri_sq(px, py, pz, _fields(self.palmT[1][:, j], True))
         palm = np.sqrt(np.minimum(sq1, sq2)) - self.h
-        a, d = self.capA[j], self.capD[j]
-        sq, _ = _segment_sq(
-            px, py, pz,
-            a[:, 0, None], a[:, 1, None], a[:, 2, None],
-            d[:, 0, None], d[:, 1, None], d[:, 2, None],
-            self.capInv[j][:, None],
-        )  # fmt: skip
+        ax, ay, az, dx, dy, dz, inv = self._cap[:, j * 15 : (j + 1) * 15, None]
+        sq, _ = _segment_sq(px, py, pz, ax, ay, az, dx, dy, dz, inv)
         caps = np.sqrt(sq) - self.radius[:, None]
         out = np.concatenate([palm[None], caps])
         out[~self.valid] = np.inf
@@ -393,7 +405,7 @@ class _Problem:
         of the pair is at least ``delta - rho - r`` (``delta`` the distance of the point
         nearest the centre c); that point's exact distance is an upper bound.
         """
-        delta, i = self.tree.query(self.centre_all[J, S], k=1)
+        delta, i = self.tree.query(self.centres(J, S), k=1)
         return delta - self.rho_r[S] - _SLACK, self.pair_distances(J, S, i)
 
     def piece_bound(self, J: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -407,7 +419,7 @@ class _Problem:
         rows = np.repeat(np.arange(p), n)
         first = np.cumsum(n) - n
         pid = np.repeat(self.seg_first[S] - first, n) + np.arange(rows.shape[0])
-        delta, i = self.tree.query(self.piece_c[J[rows], pid], k=1)
+        delta, i = self.tree.query(self.pieces(J[rows], pid), k=1)
         lb = np.minimum.reduceat(delta - self.piece_rho_r[pid], first) - _SLACK
         up = np.minimum.reduceat(self.pair_distances(J[rows], S[rows], i), first)
         return lb, up
@@ -427,7 +439,7 @@ class _Problem:
         pid = np.repeat(self.seg_first[S] - first, n) + np.arange(rows.shape[0])
         radius = (band[rows] + self.piece_rho_r[pid]) * (1 + _BALL_SLACK) + 1e-12
         lists = self.tree.query_ball_point(
-            self.piece_c[J[rows], pid], np.maximum(radius, 0.0), return_sorted=False
+            self.pieces(J[rows], pid), np.maximum(radius, 0.0), return_sorted=False
         )
         lens_rows = np.fromiter(map(len, lists), dtype=np.intp, count=rows.shape[0])
         idx = np.fromiter(
