@@ -32,3 +32,33 @@ def test_the_cap_turned_on_its_jar_is_localized_on_the_jar(screw):
     assert np.linalg.norm(st.T_before[:3, 3] - T_true[:3, 3]) < 0.002
     assert abs(st.T_before[:3, 2] @ T_true[:3, 2]) > 0.999
     assert st.repetitive  # the turning strokes
+
+
+def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_radius(tmp_path):
+    # A hook whose fingers the tracker error put a few mm off: with a 3 mm cost radius the
+    # search leaves them off and the contacts fit no rule. The object moved with the hand, so
+    # it was held: the search is repeated at retry_unknown_radius and the hook is named.
+    import dataclasses
+
+    from grasptrace.config import Config
+
+    out = tmp_path / "hook"
+    simulate("grasp-nonvolar.composite.hook", out, seed=3, bias_deg=(3, 12), label_margin_m=0.003)
+    rec = load_recording(out)
+    base = Config()
+    narrow = dataclasses.replace(base.search, cost_radius=0.003)
+    no_retry = dataclasses.replace(base.grasp, retry_unknown_radius=0.0)
+    off = dataclasses.replace(base, search=narrow, grasp=no_retry)
+    (st,) = analyze(rec, off).subtasks
+    assert st.grasp["id"] == "unknown"
+    assert st.localization["from_taken_region"]
+    an = analyze(rec, dataclasses.replace(base, search=narrow))
+    (st,) = an.subtasks
+    truth = json.loads((out / "truth.json").read_text())["subtasks"][0]
+    assert st.grasp["id"] == truth["grasp"] == "nonvolar.composite.hook"
+    assert any("fit no grasp rule" in w for w in st.grasp["warnings"] + list(an.warnings))
+    from grasptrace.config import GraspConfig
+    from grasptrace.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="retry_unknown_radius"):
+        GraspConfig(retry_unknown_radius=-0.01)

@@ -14,6 +14,7 @@ max_penetration = 0.002
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 import tomllib
 from dataclasses import dataclass, field
@@ -85,12 +86,25 @@ class GraspConfig:
     average_s : float
         Pass 2 uses the hand averaged over ± this around the grasp frame, s [ours: the hand is
         still there and glove noise is per sample; 0 uses the single frame].
+    retry_unknown_radius : float
+        When the contacts at the re-oriented pose fit no grasp rule (``unknown``) although
+        the object moved with the hand (so it was held), the search is repeated with the cost
+        radius widened to this, and its label is kept if it names a grasp, m; 0 disables
+        [ours: analysis.md's 2 cm. The default 1 cm radius (see ``SearchConfig.cost_radius``)
+        leaves out a digit that the tracker error put 1-2 cm off, which then stays off and
+        leaves the grasp unnamed].
     """
 
     contact_tolerance: float = 0.01
     reorient: bool = True
     near_object_distance: float = 0.05
     average_s: float = 0.1
+    retry_unknown_radius: float = 0.02
+
+    def __post_init__(self) -> None:
+        v = self.retry_unknown_radius
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"GraspConfig.retry_unknown_radius: expected >= 0 m, found {v!r}")
 
 
 @dataclass(frozen=True)

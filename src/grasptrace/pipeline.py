@@ -337,6 +337,25 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
     web = contact_web(seg_c, obj_W, config.grasp.contact_tolerance)
     vf = virtual_fingers(web, config.fingers)
     label = classify_grasp(web, vf, seg_c, config.taxonomy)
+    retry = config.grasp.retry_unknown_radius
+    if label.id == "unknown" and touched and reo is not None and retry > config.search.cost_radius:
+        # [ours] The object moved with the hand, so it was held: a digit the tracker error put
+        # beyond the cost radius may have been left off. Search again with the wider radius.
+        reo2 = reorient(seg_k, pivot, obj_W.points,
+                        dataclasses.replace(config.search, cost_radius=retry), touched)  # fmt: skip
+        seg_2 = seg_k.transformed(reo2.T_W_correction)
+        web_2 = contact_web(seg_2, obj_W, config.grasp.contact_tolerance)
+        vf_2 = virtual_fingers(web_2, config.fingers)
+        label_2 = classify_grasp(web_2, vf_2, seg_2, config.taxonomy)
+        if label_2.id not in ("unknown", "none"):
+            sw.append(
+                f"subtask {st.index}: the contacts fit no grasp rule though {name!r} moved with"
+                f" the hand; with the search's cost radius at {retry * 100:.0f} cm they make"
+                f" {label_2.id!r}, which is kept"
+            )
+            sw += list(reo2.warnings)
+            reo, seg_c, web, vf, label = reo2, seg_2, web_2, vf_2, label_2
+            T_corr = reo2.T_W_correction
     grasp = grasp_block(web, vf, label)
     if reo is not None:
         grasp["reorientation"] = {
