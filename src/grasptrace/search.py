@@ -58,7 +58,6 @@ from grasptrace import hand
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import (
     GeometryInputError,
-    _fields,
     _inv_or_zero,
     _palm_tris,
     _segment_arrays,
@@ -110,7 +109,8 @@ class SearchConfig:
         [ours: 1 cm, the paper's contact tolerance. analysis.md says 2 cm, but segments 1-2 cm
         off are digits held clear of the object, and pulling them in made false contacts: on
         simulated leaf grasps with 3-12° tracker bias, leaf accuracy 51 % at 2 cm vs 59 % at
-        1 cm (tuning seeds 1-5)].
+        1 cm (tuning seeds 1-5). The pipeline falls back to 2 cm where 1 cm leaves a held
+        object's grasp unnamed: ``GraspConfig.retry_unknown_radius``].
     widen_by_penetration : bool
         The cost radius grows by the measured pose's deepest penetration [ours: the tracker
         error that pushed a finger that deep into the object may have moved the opposing
@@ -316,7 +316,8 @@ class _Problem:
         self._X3 = np.ascontiguousarray(self.X.T)  # (3, m)
         palm_r = np.moveaxis(Gc[:, :, 30:34], 0, -1)  # (N, 4, 3)
         t1, t2 = _palm_tris(palm_r)
-        self.palmT = np.stack([t1.T, t2.T])  # (2, 25, N)
+        # (25, 2, N): both triangles' fields, so that one kernel call serves both.
+        self.palmT = np.stack([t1.T, t2.T], axis=1)
         # Per axis and segment: the largest distance of the bone's ends (the palm's corners)
         # from the axis line through the pivot. A rotation by t about that axis moves every
         # point of the segment by at most 2 sin(t / 2) times it (distance to a line is convex,
@@ -366,9 +367,8 @@ class _Problem:
         if n_palm:
             j, i = J[palm], idx[palm]
             px, py, pz = self.px[i], self.py[i], self.pz[i]
-            sq1 = _tri_sq(px, py, pz, self.palmT[0][:, j])
-            sq2 = _tri_sq(px, py, pz, self.palmT[1][:, j])
-            out[palm] = np.sqrt(np.minimum(sq1, sq2)) - self.h
+            sq = _tri_sq(px, py, pz, self.palmT[:, :, j])  # (2, p)
+            out[palm] = np.sqrt(np.minimum(sq[0], sq[1])) - self.h
         if n_palm < J.shape[0]:
             if n_palm:
                 cap = ~palm
@@ -388,9 +388,8 @@ class _Problem:
     def candidate_distances(self, j: int) -> np.ndarray:
         """All surface distances (16, m) of candidate j (inf for invalid segments)."""
         px, py, pz = self.px, self.py, self.pz
-        sq1 = _tri_sq(px, py, pz, _fields(self.palmT[0][:, j], True))
-        sq2 = _tri_sq(px, py, pz, _fields(self.palmT[1][:, j], True))
-        palm = np.sqrt(np.minimum(sq1, sq2)) - self.h
+        sq2 = _tri_sq(px, py, pz, self.palmT[:, :, j, None])  # (2, m)
+        palm = np.sqrt(np.minimum(sq2[0], sq2[1])) - self.h
         ax, ay, az, dx, dy, dz, inv = self._cap[:, j * 15 : (j + 1) * 15, None]
         sq, _ = _segment_sq(px, py, pz, ax, ay, az, dx, dy, dz, inv)
         caps = np.sqrt(sq) - self.radius[:, None]
@@ -407,6 +406,11 @@ class _Problem:
         """
         delta, i = self.tree.query(self.centres(J, S), k=1)
         return delta - self.rho_r[S] - _SLACK, self.pair_distances(J, S, i)
+
+    def centre_lower(self, J: np.ndarray, S: np.ndarray) -> np.ndarray:
+        """The lower bound of :meth:`centre_bound` alone (no distance evaluated)."""
+        delta, _ = self.tree.query(self.centres(J, S), k=1)
+        return delta - self.rho_r[S] - _SLACK
 
     def piece_bound(self, J: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`centre_bound`, from the nearest points of the segment's culling pieces.
@@ -799,13 +803,12 @@ def _search(
         r, s = np.nonzero(valid[None, :] & ~bad[:, None] & (lb < need_at[None, :]))
         if r.size:
             u = dc[r, s]
-            # Far pairs: the centre's nearest point may bound them (and is a seed).
+            # Far pairs: the distance of the object point nearest the centre may bound them
+            # (their upper bounds stay the seeds': the branch and bound tightens those it needs).
             far = np.flatnonzero(u - prob.rho[s] > need_at[s])
             if far.size:
                 rf, sf = r[far], s[far]
-                lbc, un = prob.centre_bound(J[rf], sf)
-                u[far] = np.minimum(u[far], un)
-                ubound[J[rf], sf] = u[far]
+                lbc = prob.centre_lower(J[rf], sf)
                 ok = lbc >= need_at[sf]
                 ref_lb[rf[ok], sf[ok]], ref_k[rf[ok], sf[ok]] = lbc[ok], k
                 lb_k[rf[ok], sf[ok]] = lbc[ok]
