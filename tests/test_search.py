@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -286,6 +288,14 @@ def test_equals_brute_force_on_many_cases(seed):
     ref = reorient_brute_force(segs, pivot, P, config)
     _assert_same(fast, ref)
     assert fast.n_evaluated < ref.n_evaluated  # the bounds did skip work
+
+
+def test_small_batches_give_the_same_answer():
+    segs, pivot, P = _random_case(3)
+    config = SearchConfig(max_deg=23.0, cost_radius=0.01)
+    small = reorient(segs, pivot, P, dataclasses.replace(config, chunk_elements=1000))
+    _assert_same(small, reorient(segs, pivot, P, config))
+    _assert_same(small, reorient_brute_force(segs, pivot, P, config))
 
 
 @pytest.mark.parametrize("seed", [10, 11])

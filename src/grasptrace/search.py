@@ -355,7 +355,7 @@ class _Problem:
     @property
     def tree(self) -> cKDTree:
         if self._tree is None:
-            self._tree = cKDTree(self.X)
+            self._tree = cKDTree(self.X, leafsize=32)  # faster ball queries than 16
         return self._tree
 
     # ----------------------------------------------------------------- distance evaluation
