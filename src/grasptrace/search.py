@@ -115,11 +115,11 @@ class SearchConfig:
         The cost radius grows by the measured pose's deepest penetration [ours: the tracker
         error that pushed a finger that deep into the object may have moved the opposing
         thumb as far from it: a thumb 12 mm off with the fingers 4 mm deep was left out of the
-        cost and ended beyond the tolerance, labelled `unknown`. Off by default: on the two
-        unseen leaf suites (131 grasps) it raised power/precision 96.9 -> 99.2 % but lowered
-        leaf accuracy 89.3 -> 85.5 % (the wider cost pulls in fingers held clear: prismatic 3
-        -> 4, fingertip -> composite); on three development sets it gained one grasp of
-        power/precision each and left leaf accuracy the same].
+        cost and ended beyond the tolerance, labelled `unknown`. Off by default: on two leaf
+        suites (131 grasps, seeds 500000+ and 700000+) it raised power/precision 96.9 -> 99.2 %
+        but lowered leaf accuracy 89.3 -> 85.5 % (the wider cost pulls in fingers held clear:
+        prismatic 3 -> 4, fingertip -> composite); the pipeline's retry at 2 cm for unnamed
+        grasps (``GraspConfig.retry_unknown_radius``) recovers those grasps without the loss].
     squeeze_angle_deg : float
         When no candidate rotation up to this angle keeps every object point within
         ``max_penetration`` of the hand's surface, the bound is raised to the least
