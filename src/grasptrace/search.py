@@ -404,13 +404,17 @@ class _Problem:
         of the pair is at least ``delta - rho - r`` (``delta`` the distance of the point
         nearest the centre c); that point's exact distance is an upper bound.
         """
-        delta, i = self.tree.query(self.centres(J, S), k=1)
-        return delta - self.rho_r[S] - _SLACK, self.pair_distances(J, S, i)
+        lb, i = self._centre_nearest(J, S)
+        return lb, self.pair_distances(J, S, i)
 
     def centre_lower(self, J: np.ndarray, S: np.ndarray) -> np.ndarray:
         """The lower bound of :meth:`centre_bound` alone (no distance evaluated)."""
-        delta, _ = self.tree.query(self.centres(J, S), k=1)
-        return delta - self.rho_r[S] - _SLACK
+        return self._centre_nearest(J, S)[0]
+
+    def _centre_nearest(self, J: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each pair's centre lower bound and the object point nearest its centre."""
+        delta, i = self.tree.query(self.centres(J, S), k=1)
+        return delta - self.rho_r[S] - _SLACK, i
 
     def piece_bound(self, J: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`centre_bound`, from the nearest points of the segment's culling pieces.
