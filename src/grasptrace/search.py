@@ -801,10 +801,12 @@ def _search(
         dc = np.full((n_axes, 16), np.inf)
         dc[rows, cols] = prob.pair_distances(J[rows], cols, seed[rows, cols])
         ubound[J] = dc
-        bad = np.min(dc, axis=1) < -max_pen
+        least = np.min(dc, axis=1)
+        bad = least < -max_pen
         proved[J[bad]] = True
-        pen_lb[J[bad]] = -np.min(dc[bad], axis=1)
-        r, s = np.nonzero(valid[None, :] & ~bad[:, None] & (lb < need_at[None, :]))
+        pen_lb[J[bad]] = -least[bad]
+        keep = ~bad[rows]  # a proved candidate's other segments need no decision
+        r, s = rows[keep], cols[keep]
         if r.size:
             u = dc[r, s]
             # Far pairs: the distance of the object point nearest the centre may bound them
@@ -819,7 +821,6 @@ def _search(
                 keep = np.ones(r.size, bool)
                 keep[far[ok]] = False
                 r, s, u = r[keep], s[keep], u[keep]
-            ubound[J[r], s] = u
             # Evaluate on the chain's pool where it still holds every point that can be within
             # b of the segment; re-query the others, with a margin for the next steps.
             b = np.minimum(u, band_at[s])
