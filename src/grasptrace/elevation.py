@@ -109,6 +109,17 @@ class ElevationMap:
         """Grid shape (ny, nx)."""
         return tuple(self.heights.shape)  # type: ignore[return-value]
 
+    def cells_of(
+        self, points_W: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Where finite world points (m, 3) fall on the grid: plane coordinates (m, 3) (z the
+        height above the plane), row i and column j (m,) (0 outside), and whether inside."""
+        p_P = apply_transform(invert_transform(self.T_W_P), points_W)
+        ny, nx = self.heights.shape
+        ij = np.floor((p_P[:, :2] - self.origin) / self.cell).astype(np.int64)
+        inside = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] < ny)
+        return p_P, np.where(inside, ij[:, 1], 0), np.where(inside, ij[:, 0], 0), inside
+
     def cell_centres_P(self) -> tuple[np.ndarray, np.ndarray]:
         """Plane coordinates of the cell centres: x (nx,), y (ny,), metres."""
         ny, nx = self.heights.shape
@@ -514,11 +525,8 @@ def vanished_points(
     if not np.isfinite(threshold) or threshold <= 0:
         raise GrasptraceError(f"vanished points: threshold must be > 0 m, found {threshold}")
     finite = np.all(np.isfinite(pts), axis=1)
-    p_P = apply_transform(invert_transform(other.T_W_P), np.where(finite[:, None], pts, 0.0))
-    ny, nx = other.heights.shape
-    ij = np.floor((p_P[:, :2] - other.origin) / other.cell).astype(np.int64)
-    inside = finite & (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] < ny)
-    i, j = np.where(inside, ij[:, 1], 0), np.where(inside, ij[:, 0], 0)
+    p_P, i, j, inside = other.cells_of(np.where(finite[:, None], pts, 0.0))
+    inside &= finite
     gone = inside & other.valid[i, j] & (p_P[:, 2] - other.heights[i, j] > threshold)
     if region is not None:
         lo, hi = region.bbox_P[0] - other.cell, region.bbox_P[1] + other.cell
@@ -555,12 +563,10 @@ def free_space_violation(
         raise GrasptraceError(f"points_W: expected finite (m, 3) points, found shape {pts.shape}")
     if not np.isfinite(tolerance) or tolerance <= 0:
         raise GrasptraceError(f"free-space violation: tolerance must be > 0 m, found {tolerance}")
-    p_P = apply_transform(invert_transform(emap.T_W_P), pts)
-    ny, nx = emap.heights.shape
-    ij = np.floor((p_P[:, :2] - emap.origin) / emap.cell).astype(np.int64)
-    inside = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] < ny)
-    flat = ij[inside, 1] * nx + ij[inside, 0]
-    top = np.full(ny * nx, -np.inf)
+    p_P, i, j, inside = emap.cells_of(pts)
+    nx = emap.heights.shape[1]
+    flat = i[inside] * nx + j[inside]
+    top = np.full(emap.heights.size, -np.inf)
     np.maximum.at(top, flat, p_P[inside, 2])
     cells = np.isfinite(top) & emap.valid.ravel()
     if not cells.any():
