@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -33,6 +32,7 @@ from grasptrace.io import Recording, load_recording
 from grasptrace.motion import ObjectMotion, object_motion, propagate_correction
 from grasptrace.output import atomic_output_dir
 from grasptrace.profiles import Profiles, compute_profiles
+from grasptrace.progress import Progress
 from grasptrace.proximity import segment_surface_distances
 from grasptrace.registration import localize_best, register
 from grasptrace.repetition import detect_repetition
@@ -44,19 +44,6 @@ from grasptrace.track import HandTrack, hand_track
 from grasptrace.transforms import apply_transform, invert_transform, rotate_vectors
 
 __all__ = ["SubtaskResult", "Analysis", "analyze", "analyze_to_folder", "AnalyzeResult"]
-
-
-class Progress:
-    """Periodic progress lines on stderr (only on a terminal, and not when quiet)."""
-
-    def __init__(self, quiet: bool = False, stream=None) -> None:
-        self.stream = stream or sys.stderr
-        self.enabled = not quiet and getattr(self.stream, "isatty", lambda: False)()
-        self.t0 = time.perf_counter()
-
-    def __call__(self, message: str) -> None:
-        if self.enabled:
-            print(f"[{time.perf_counter() - self.t0:6.1f} s] {message}", file=self.stream)
 
 
 @dataclass(frozen=True)

@@ -35,15 +35,14 @@ import os
 import pathlib
 import shutil
 import string
-import sys
 import tempfile
-import time
 from dataclasses import dataclass, field
 from importlib import resources
 
 import numpy as np
 
 from grasptrace.errors import GrasptraceError
+from grasptrace.progress import Progress
 
 __all__ = [
     "ReportError",
@@ -1188,18 +1187,6 @@ def _make_views(data: ReportData, folder: pathlib.Path, say, notes: list[str]) -
     return views
 
 
-class _Progress:
-    """Progress lines on stderr, only on a terminal and not when quiet (as the pipeline's)."""
-
-    def __init__(self, quiet: bool) -> None:
-        self.enabled = not quiet and sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-
-    def __call__(self, message: str) -> None:
-        if self.enabled:
-            print(f"[{time.perf_counter() - self.t0:6.1f} s] {message}", file=sys.stderr)
-
-
 def write_report(
     out_dir: str | pathlib.Path, analysis=None, *, quiet: bool = False
 ) -> pathlib.Path:
@@ -1227,7 +1214,7 @@ def write_report(
     """
     from grasptrace.output import write_text_atomic
 
-    say = _Progress(quiet)
+    say = Progress(quiet)
     out_dir = pathlib.Path(out_dir)
     if not out_dir.is_dir():
         raise ReportError(f"{out_dir}: not a folder")
@@ -1288,7 +1275,7 @@ def write_index(out_root: str | pathlib.Path, *, quiet: bool = False) -> pathlib
     """
     from grasptrace.output import write_text_atomic
 
-    say = _Progress(quiet)
+    say = Progress(quiet)
     root = pathlib.Path(out_root)
     if not root.is_dir():
         raise ReportError(f"{root}: not a folder")
