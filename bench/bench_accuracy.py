@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import dataclasses
 import json
 import os
 import pathlib
@@ -165,13 +166,13 @@ def evaluate(rec_path: pathlib.Path, config: Config) -> dict:
             if f.release_time is None
             else abs(f.release_time - tr["release_time"]),
             "leaf_true": tr["grasp"],
-            "leaf_found": f.grasp.get("id"),
+            "leaf_found": f.grasp_id,
             "class_true": tr.get("grasp_class"),
-            "class_found": f.grasp.get("class"),
+            "class_found": f.grasp_class,
             "object_true": tr["object"],
             "object_found": f.object_name,
             "repetitive_true": tr.get("repetitive"),
-            "repetitive_found": list(f.repetitive),
+            "repetitive_found": [dataclasses.asdict(iv) for iv in f.repetitive],
         }
         mesh = meshes.get(tr["object"])
         if mesh is not None and f.object_name == tr["object"]:

@@ -27,7 +27,7 @@ def test_the_cap_turned_on_its_jar_is_localized_on_the_jar(screw):
     (st,) = an.subtasks
     assert truth["object"] == "cap"
     assert st.object_name == "cap"
-    assert st.localization["converged"] and not st.localization["from_taken_region"]
+    assert st.localization.converged and not st.localization.from_taken_region
     T_true = np.asarray(truth["T_world_object_before"])
     assert np.linalg.norm(st.T_before[:3, 3] - T_true[:3, 3]) < 0.002
     assert abs(st.T_before[:3, 2] @ T_true[:3, 2]) > 0.999
@@ -50,15 +50,16 @@ def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_rad
     no_retry = dataclasses.replace(base.grasp, retry_unknown_radius=0.0)
     off = dataclasses.replace(base, search=narrow, grasp=no_retry)
     (st,) = analyze(rec, off).subtasks
-    assert st.grasp["id"] == "unknown"
-    assert st.localization["from_taken_region"]
+    assert st.grasp_id == "unknown"
+    assert st.localization.from_taken_region
     an = analyze(rec, dataclasses.replace(base, search=narrow))
     (st,) = an.subtasks
     truth = json.loads((out / "truth.json").read_text())["subtasks"][0]
-    assert st.grasp["id"] == truth["grasp"] == "nonvolar.composite.hook"
-    assert any("fit no grasp rule" in w for w in st.grasp["warnings"] + list(an.warnings))
-    from grasptrace.config import GraspConfig
+    assert st.grasp_id == truth["grasp"] == "nonvolar.composite.hook"
+    assert any("fit no grasp rule" in w for w in st.grasp.warnings)
+    assert any("fit no grasp rule" in w for w in an.warnings)
     from grasptrace.errors import ConfigError
+    from grasptrace.grasp import GraspConfig
 
     with pytest.raises(ConfigError, match="retry_unknown_radius"):
         GraspConfig(retry_unknown_radius=-0.01)

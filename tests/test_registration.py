@@ -382,7 +382,9 @@ def test_a_face_the_sensor_lost_does_not_pull_the_fit(box_model):
     dp, da = _box_errors(T_true, res.T_W_O)
     # The lost face leaves the box free to slide along its normal but for the top's edge.
     assert res.converged and dp < 0.0035 and da < 1.0
-    ungated = localize(box_model, pts, g, CAMERA, plane, RegistrationConfig(normal_gate_cos=-1))
+    ungated = localize(
+        box_model, pts, g, CAMERA, plane, config=RegistrationConfig(normal_gate_cos=-1)
+    )
     assert _box_errors(T_true, ungated.T_W_O)[0] > dp
     with pytest.raises(ConfigError, match="normal_gate_cos"):
         RegistrationConfig(normal_gate_cos=1.5)
@@ -469,7 +471,7 @@ def test_a_block_nearly_as_wide_as_tall_is_not_fitted_turned_over():
     assert abs(res.T_W_O[:3, 2] @ [0.0, 0.0, 1.0]) > 0.99  # its 51 mm axis stands up
     low = (model.points @ res.T_W_O[:3, :3].T + res.T_W_O[:3, 3])[:, 2].min()
     assert abs(low) < 0.001
-    loose = localize(model, pts, g, CAMERA, plane, RegistrationConfig(support_slack=1.0),
+    loose = localize(model, pts, g, CAMERA, plane, config=RegistrationConfig(support_slack=1.0),
                      top_height=size[2] + 0.001)  # fmt: skip
     assert abs(loose.T_W_O[:3, 2] @ [0.0, 0.0, 1.0]) < 0.1  # without the rule: turned over
     with pytest.raises(ConfigError, match="support_slack"):
@@ -514,6 +516,6 @@ def test_a_cap_on_its_jar_is_found_with_the_stack_top_and_the_fingertips():
     kw = {"top_height": top, "stacked": True, "near_W": tips}
     assert localize_best(models, pts, g, CAMERA, plane, **kw).name == "cap"
     strict = RegistrationConfig(dither_iterations=10**6)
-    assert localize_best(models, pts, g, CAMERA, plane, strict, **kw).name == "jar"
+    assert localize_best(models, pts, g, CAMERA, plane, config=strict, **kw).name == "jar"
     with pytest.raises(ConfigError, match="dither_iterations"):
         RegistrationConfig(dither_iterations=0)

@@ -246,9 +246,10 @@ def test_registration_that_does_not_converge_says_so():
 def test_empty_contact_set_gives_null_cohesive_index():
     from grasptrace.contacts import contact_web
     from grasptrace.fingers import virtual_fingers
+    from grasptrace.grasp import GraspConfig, recognize_grasp
     from grasptrace.hand import HandModel, glove_to_keypoints_H, segments_from_keypoints
     from grasptrace.surface import OrientedPoints
-    from grasptrace.taxonomy import classify_grasp, grasp_block
+    from grasptrace.task import grasp_block
 
     model = HandModel()
     kp = glove_to_keypoints_H(np.zeros((1, 18)), model)
@@ -258,7 +259,8 @@ def test_empty_contact_set_gives_null_cohesive_index():
     assert web.contacts == () and web.n0 == 0
     vf = virtual_fingers(web)
     assert vf.grasp_cohesive_index is None and vf.warnings
-    block = grasp_block(web, vf, classify_grasp(web, vf, segs))
+    g = recognize_grasp(segs, np.zeros(3), far, config=GraspConfig(reorient=False))
+    block = grasp_block(g)
     assert block["grasp_cohesive_index"] is None and block["contacts"] == []
     json.dumps(block, allow_nan=False)
 

@@ -11,6 +11,7 @@ import pytest
 from grasptrace.contacts import Contact, ContactWeb, contact_web
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.fingers import virtual_fingers
+from grasptrace.grasp import GraspConfig, recognize_grasp
 from grasptrace.hand import (
     GLOVE18_COLUMNS,
     SEGMENT_NAMES,
@@ -19,13 +20,13 @@ from grasptrace.hand import (
     segments_from_glove,
 )
 from grasptrace.surface import OrientedPoints
+from grasptrace.task import grasp_block
 from grasptrace.taxonomy import (
     LEAVES,
     TaxonomyConfig,
     circle_fit_in_plane,
     circular_error,
     classify_grasp,
-    grasp_block,
     normal_eigenvalue_ratio,
     prismatic_error,
     rule_hook,
@@ -185,9 +186,12 @@ T_ODD = make_transform(rot_z(2.1) @ rot_y(0.4) @ rot_x(-0.9), np.array([0.3, -1.
 
 
 def classify(seg, obj, config=None, tolerance=0.01):
-    web = contact_web(seg, obj, tolerance)
-    vf = virtual_fingers(web)
-    return classify_grasp(web, vf, seg, config or TaxonomyConfig()), web, vf
+    # The pipeline's own chain, without the search (the hands here are placed exactly).
+    g = recognize_grasp(
+        seg, np.zeros(3), obj, config=GraspConfig(contact_tolerance=tolerance, reorient=False),
+        taxonomy=config or TaxonomyConfig(),
+    )  # fmt: skip
+    return g.label, g.web, g.fingers
 
 
 # --------------------------------------------------------------------------- scenes
@@ -633,7 +637,10 @@ def test_mismatched_virtual_fingers_are_rejected():
 def test_grasp_block_has_the_task_json_fields():
     seg, obj = cylinder_wrap(thumb=True)
     label, web, vf = classify(seg, obj)
-    block = grasp_block(web, vf, label)
+    g = recognize_grasp(seg, np.zeros(3), obj, config=GraspConfig(reorient=False))
+    assert g.label == label and g.web.n0 == web.n0 and g.web.n1 == web.n1
+    block = grasp_block(g)
+    assert "reorientation" not in block
     text = json.dumps(block, allow_nan=False)
     back = json.loads(text)
     assert back["id"] == "volar.cylindrical.type2" and back["class"] == "power"

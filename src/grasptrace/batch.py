@@ -340,7 +340,7 @@ def _process_one(job: _Job) -> BatchRow:
         result = analyze_to_folder(job.bundle, out, force=True, quiet=True, config=job.config)
         a = result.analysis
         n_sub = len(a.subtasks)
-        n_grasp = sum(1 for s in a.subtasks if s.grasp.get("class") is not None)
+        n_grasp = sum(1 for s in a.subtasks if s.grasp_class is not None)
         n_warn = len(a.warnings)
         stamp = {
             "format": STAMP_FORMAT,

@@ -388,6 +388,7 @@ def _overlap(
 def difference_regions(
     before: ElevationMap,
     after: ElevationMap,
+    *,
     threshold: float = 0.005,
     min_cells: int = 20,
     min_volume: float | None = None,

@@ -871,6 +871,7 @@ def localize(
     gross_position_W: np.ndarray,
     camera_center_W: np.ndarray,
     table_plane: TablePlane | None = None,
+    *,
     config: RegistrationConfig | None = None,
     top_height: float | None = None,
     occluders_W: np.ndarray | None = None,
@@ -1072,6 +1073,7 @@ def localize_best(
     gross_position_W: np.ndarray,
     camera_center_W: np.ndarray,
     table_plane: TablePlane | None = None,
+    *,
     config: RegistrationConfig | None = None,
     top_height: float | None = None,
     occluders_W: np.ndarray | None = None,
@@ -1132,8 +1134,8 @@ def localize_best(
     results: dict[str, RegistrationResult] = {}
     scores: dict[str, float] = {}
     for name, model in models.items():  # a handful of models: not a hot loop
-        res = localize(model, scene, g, camera, table_plane, cfg, top_height, occluders_W,
-                       stacked)  # fmt: skip
+        res = localize(model, scene, g, camera, table_plane, config=cfg, top_height=top_height,
+                       occluders_W=occluders_W, stacked=stacked)  # fmt: skip
         cov = _coverage(res, model, common, camera, cfg)
         f = res.inlier_fraction
         results[name] = res

@@ -280,3 +280,27 @@ def normals_from_points(points: np.ndarray, viewpoint: np.ndarray, k: int = 12) 
     flip = np.einsum("mi,mi->m", n, vp - pts) < 0
     n[flip] *= -1.0
     return n
+
+
+def crop_near(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """The points within ``radius`` of any of the centres.
+
+    Parameters
+    ----------
+    points : (m, 3) float
+    centres : (c, 3) float
+        One or a few centres (a test per centre, each vectorized over the points).
+    radius : float
+        m.
+
+    Returns
+    -------
+    (k, 3) float
+        The points kept, in their order.
+    """
+    points = np.asarray(points, dtype=float)
+    keep = np.zeros(len(points), dtype=bool)
+    for c in np.asarray(centres, dtype=float).reshape(-1, 3):
+        d = points - c
+        keep |= np.einsum("ij,ij->i", d, d) <= radius * radius
+    return points[keep]

@@ -1,5 +1,7 @@
 """The task description (analysis.md §7): ``task.json``, ``profiles.csv`` and trajectories.
 
+The one serializer: the passes return typed, frozen results (gathered here in
+:class:`SubtaskResult` and :class:`Analysis`) and only this module turns them into task.json.
 Everything is strict JSON: a number that cannot be had is ``null`` with a warning saying why,
 never NaN or Infinity.
 """
@@ -7,19 +9,119 @@ never NaN or Infinity.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import pathlib
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from grasptrace import __version__
-from grasptrace.config import config_to_dict
+from grasptrace.config import Config, config_to_dict
+from grasptrace.errors import OutputError
+from grasptrace.grasp import GraspRecognition
+from grasptrace.io import Recording
+from grasptrace.localization import AfterLocalization, ObjectLocalization, TrackError
+from grasptrace.motion import ObjectMotion
 from grasptrace.output import write_json, write_text_atomic
+from grasptrace.profiles import Profiles
+from grasptrace.registration import RegistrationResult
+from grasptrace.repetition import Repetition, RepetitiveInterval
+from grasptrace.segmentation import Segmentation
+from grasptrace.track import HandTrack
 from grasptrace.transforms import pos_quat_wxyz_from_transform
 
-__all__ = ["TASK_FORMAT", "task_document", "write_outputs", "human_summary", "phase_labels"]
+__all__ = [
+    "TASK_FORMAT",
+    "SubtaskResult",
+    "Analysis",
+    "task_document",
+    "grasp_block",
+    "write_outputs",
+    "human_summary",
+    "phase_labels",
+]
 
 TASK_FORMAT = "grasptrace-task/1"
+
+
+@dataclass(frozen=True)
+class SubtaskResult:
+    """What the passes found for one subtask (see task.json for the fields' meaning).
+
+    Attributes
+    ----------
+    index : int
+    grasp_time : float, s
+    release_time : float or None, s
+        None when the object is still held at the end.
+    phases : dict of str to (float, float) or None
+        "pregrasp", "manipulation" and "depart" intervals, s.
+    grasp_frame : int
+    localization : ObjectLocalization or None
+        The moved object and its pose before the task (None: not localized).
+    grasp : GraspRecognition or None
+        Pass 2 (None when no object was localized).
+    motion : ObjectMotion or None
+        The object's trajectory during manipulation.
+    T_after_predicted : (4, 4) float or None
+        The pose after the task predicted from the hand.
+    after : AfterLocalization or None
+        3DTM on the 'after' image (its ``T_W_O`` None when the fit did not converge).
+    repetitive : tuple of RepetitiveInterval
+    track_error : TrackError or None
+    """
+
+    index: int
+    grasp_time: float
+    release_time: float | None
+    phases: dict
+    grasp_frame: int
+    localization: ObjectLocalization | None = None
+    grasp: GraspRecognition | None = None
+    motion: ObjectMotion | None = None
+    T_after_predicted: np.ndarray | None = None
+    after: AfterLocalization | None = None
+    repetitive: tuple[RepetitiveInterval, ...] = ()
+    track_error: TrackError | None = None
+
+    @property
+    def object_name(self) -> str | None:
+        return None if self.localization is None else self.localization.name
+
+    @property
+    def T_before(self) -> np.ndarray | None:
+        """(4, 4) float: the object's pose before the task, or None."""
+        return None if self.localization is None else self.localization.T_W_O
+
+    @property
+    def T_after(self) -> np.ndarray | None:
+        """(4, 4) float: the pose after the task refined by 3DTM, or None."""
+        return None if self.after is None else self.after.T_W_O
+
+    @property
+    def grasp_id(self) -> str:
+        """The grasp's taxonomy leaf ("none" without one)."""
+        return "none" if self.grasp is None else self.grasp.id
+
+    @property
+    def grasp_class(self) -> str | None:
+        return None if self.grasp is None else self.grasp.grasp_class
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """The result of :func:`grasptrace.pipeline.analyze`."""
+
+    recording: Recording
+    track: HandTrack
+    profiles: Profiles
+    segmentation: Segmentation
+    subtasks: tuple[SubtaskResult, ...]
+    repetition: Repetition | None
+    config: Config
+    timings: dict
+    warnings: tuple[str, ...] = field(default=())
 
 
 def _num(x) -> float | None:
@@ -60,8 +162,101 @@ def _provenance(rec) -> dict:
     return {"grasptrace_version": __version__, "files": files}
 
 
-def task_document(analysis) -> dict:
-    """The ``task.json`` document of an :class:`~grasptrace.pipeline.Analysis`."""
+def _registration(res: RegistrationResult) -> dict:
+    """A 3DTM fit's report: residual, inliers, iterations, convergence."""
+    return {
+        "rms": None if res.rms is None else float(res.rms),
+        "inlier_fraction": float(res.inlier_fraction),
+        "iterations": int(res.iterations),
+        "converged": bool(res.converged),
+        "sigma_final": float(res.sigma_final),
+        "warnings": list(res.warnings),
+    }
+
+
+def _localization(loc: ObjectLocalization) -> dict:
+    if loc.registration is None:
+        return {"method": loc.method, "converged": bool(loc.converged), "rms": _num(loc.rms)}
+    return {
+        "method": loc.method,
+        "from_taken_region": bool(loc.from_taken_region),
+        **_registration(loc.registration),
+    }
+
+
+def _reorientation(g: GraspRecognition) -> dict:
+    reo, T = g.reorientation, g.T_W_correction
+    return {
+        "axis": [float(x) for x in reo.axis],
+        "angle_deg": float(reo.angle_deg),
+        "cost_before": float(reo.cost_before),
+        "cost_after": float(reo.cost_after),
+        "penetration_before": float(reo.penetration_before),
+        "penetration_after": float(reo.penetration_after),
+        "feasible": bool(reo.feasible),
+        "n_feasible": int(reo.n_feasible),
+        "penetration_bound": float(reo.penetration_bound),
+        "pivot_W": [float(x) for x in g.pivot_W],
+        "T_world_correction": [[float(v) for v in row] for row in T],
+    }
+
+
+NO_GRASP = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
+
+
+def grasp_block(g: GraspRecognition | None) -> dict:
+    """The task.json ``grasp`` block of analysis.md §7.
+
+    Parameters
+    ----------
+    g : GraspRecognition or None
+        None (no object localized) and a hand away from the object give grasp "none" with no
+        contacts.
+
+    Returns
+    -------
+    dict
+        ``id``, ``class``, ``name``, ``decision_path``, ``contacts``, ``n0``, ``n1``,
+        ``virtual_fingers``, ``grasp_cohesive_index``, ``warnings`` and, after a search,
+        ``reorientation``; plain Python types.
+
+    Raises
+    ------
+    OutputError
+        If a number is NaN or infinite (strict JSON).
+    """
+    if g is None or g.label is None:
+        return dict(NO_GRASP, contacts=[])
+    web, vf, label = g.web, g.fingers, g.label
+    block = {**label.to_json(), **web.to_json(), **vf.to_json()}
+    block["warnings"] = [*web.warnings, *vf.warnings, *label.warnings]
+    if g.reorientation is not None:
+        block["reorientation"] = _reorientation(g)
+    try:
+        json.dumps(block, allow_nan=False)
+    except ValueError as exc:
+        raise OutputError(f"the grasp block holds a NaN or infinite number: {exc}") from exc
+    return block
+
+
+def _repetitive(intervals) -> list[dict]:
+    return [
+        {"start": _num(iv.start), "end": _num(iv.end), "frequency_hz": _num(iv.frequency_hz),
+         "cycles": _num(iv.cycles)}
+        for iv in intervals
+    ]  # fmt: skip
+
+
+def _track_error(e: TrackError) -> dict:
+    return {
+        "median_position_error_m": float(e.median_position_error_m),
+        "max_position_error_m": float(e.max_position_error_m),
+        "frames": int(e.frames),
+    }
+
+
+def task_document(analysis: Analysis) -> dict:
+    """The ``task.json`` document of an :class:`Analysis`."""
     rec = analysis.recording
     subtasks = []
     for r in analysis.subtasks:
@@ -75,11 +270,13 @@ def task_document(analysis) -> dict:
                 ),  # fmt: skip
                 "T_world_object_after_predicted": _pose(r.T_after_predicted),
                 "after_refined": r.T_after is not None,
-                "localization": r.localization,
-                "after_localization": r.after_localization,
+                "localization": _localization(r.localization),
+                "after_localization": None
+                if r.after is None
+                else _registration(r.after.registration),
             }
             if r.track_error is not None:
-                obj["track_error"] = r.track_error
+                obj["track_error"] = _track_error(r.track_error)
         motion = None
         if r.motion is not None:
             motion = {
@@ -96,9 +293,9 @@ def task_document(analysis) -> dict:
                 "release_time": _num(r.release_time),
                 "grasp_frame_time": _num(rec.t[r.grasp_frame]),
                 "object": obj,
-                "grasp": r.grasp,
+                "grasp": grasp_block(r.grasp),
                 "motion": motion,
-                "repetitive": list(r.repetitive),
+                "repetitive": _repetitive(r.repetitive),
             }
         )
     return {
@@ -126,11 +323,7 @@ def _whole_recording_repetition(analysis) -> list | None:
     """Repetitive intervals found over the whole recording when there are no phases."""
     if analysis.subtasks or analysis.repetition is None:
         return None
-    return [
-        {"start": _num(iv.start), "end": _num(iv.end), "frequency_hz": _num(iv.frequency_hz),
-         "cycles": _num(iv.cycles)}
-        for iv in analysis.repetition.intervals
-    ]  # fmt: skip
+    return _repetitive(analysis.repetition.intervals)
 
 
 def phase_labels(analysis) -> np.ndarray:
@@ -181,8 +374,8 @@ def human_summary(analysis, out: pathlib.Path) -> str:
     for r in analysis.subtasks:
         rel = "held at the end" if r.release_time is None else f"released {r.release_time:.2f} s"
         lines.append(f"  subtask {r.index}: grasp {r.grasp_time:.2f} s, {rel}")
-        g = r.grasp
-        lines.append(f"    grasp: {g.get('id')} ({g.get('class') or '-'}) {g.get('name', '')}")
+        name = "no grasp" if r.grasp is None or r.grasp.label is None else r.grasp.label.name
+        lines.append(f"    grasp: {r.grasp_id} ({r.grasp_class or '-'}) {name}")
         if r.object_name is not None and r.T_before is not None:
             before = r.T_before[:3, 3]
             after = r.T_after if r.T_after is not None else r.T_after_predicted
@@ -194,8 +387,8 @@ def human_summary(analysis, out: pathlib.Path) -> str:
             lines.append(f"    object: {r.object_name}{move}")
         for iv in r.repetitive:
             lines.append(
-                f"    repetitive: {iv['start']:.1f}–{iv['end']:.1f} s at"
-                f" {iv['frequency_hz']:.2f} Hz, {iv['cycles']:.1f} cycles"
+                f"    repetitive: {iv.start:.1f}–{iv.end:.1f} s at"
+                f" {iv.frequency_hz:.2f} Hz, {iv.cycles:.1f} cycles"
             )
     if analysis.warnings:
         lines.append(f"  {len(analysis.warnings)} warning(s):")

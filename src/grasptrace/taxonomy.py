@@ -20,14 +20,13 @@ Decision order (analysis.md §4):
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from grasptrace.contacts import ContactWeb, contact_on_side, digit_of, digits_touching, touches
-from grasptrace.errors import ConfigError, GrasptraceError, OutputError
+from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.fingers import VirtualFingers
 from grasptrace.hand import HandSegments
 
@@ -39,7 +38,6 @@ __all__ = [
     "circle_fit_in_plane",
     "circular_error",
     "classify_grasp",
-    "grasp_block",
     "normal_eigenvalue_ratio",
     "prismatic_error",
     "rule_cylindrical",
@@ -152,14 +150,6 @@ class GraspLabel:
 def _label(leaf: str, path: list[str], warnings: list[str]) -> GraspLabel:
     name, grasp_class = LEAVES[leaf]
     return GraspLabel(leaf, name, grasp_class, tuple(path), tuple(warnings))
-
-
-def _yes(flag: bool) -> str:
-    return "yes" if flag else "no"
-
-
-# ---------------------------------------------------------------------------------------------
-# Rules: each returns (holds, sentence with the deciding numbers).
 
 
 def rule_palm_touches(web: ContactWeb) -> tuple[bool, str]:
@@ -551,26 +541,3 @@ def classify_grasp(
         return _label("nonvolar.composite.lateral_pinch", path, warnings)
     path.append("thumb and non-distal segments touch: prismatic pinch")
     return _label("nonvolar.composite.prismatic_pinch", path, warnings)
-
-
-def grasp_block(web: ContactWeb, vf: VirtualFingers, label: GraspLabel) -> dict:
-    """The task.json ``grasp`` block of analysis.md §7 (without ``reorientation``).
-
-    Returns
-    -------
-    dict
-        ``id``, ``class``, ``name``, ``decision_path``, ``contacts``, ``n0``, ``n1``,
-        ``virtual_fingers``, ``grasp_cohesive_index`` and ``warnings``; plain Python types.
-
-    Raises
-    ------
-    OutputError
-        If a number is NaN or infinite (strict JSON).
-    """
-    block = {**label.to_json(), **web.to_json(), **vf.to_json()}
-    block["warnings"] = [*web.warnings, *vf.warnings, *label.warnings]
-    try:
-        json.dumps(block, allow_nan=False)
-    except ValueError as exc:
-        raise OutputError(f"the grasp block holds a NaN or infinite number: {exc}") from exc
-    return block

@@ -1,0 +1,228 @@
+"""Pass 2, the grasp (analysis.md §4): re-orientation, contact web, virtual fingers, label.
+
+The one implementation of the chain re-orient → contact web → virtual fingers → taxonomy, for
+the pipeline, the benchmarks and the tuning tools alike (:func:`recognize_grasp`), and the
+grasp of a subtask at its grasp frame (:func:`grasp_at_frame`): the still hand averaged there,
+grasp "none" when it is not at the object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from grasptrace.contacts import ContactWeb, contact_web
+from grasptrace.errors import ConfigError
+from grasptrace.fingers import FingersConfig, VirtualFingers, virtual_fingers
+from grasptrace.hand import HandSegments
+from grasptrace.proximity import segment_surface_distances
+from grasptrace.search import Reorientation, SearchConfig, reorient
+from grasptrace.surface import OrientedPoints
+from grasptrace.taxonomy import GraspLabel, TaxonomyConfig, classify_grasp
+from grasptrace.track import HandTrack
+
+__all__ = ["GraspConfig", "GraspRecognition", "recognize_grasp", "grasp_at_frame"]
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """Pass 2 choices outside the search and the taxonomy.
+
+    Attributes
+    ----------
+    contact_tolerance : float
+        A segment touches the object when its surface is this close, m [paper: 1.0 cm].
+    reorient : bool
+        Run the re-orientation search (False measures what it buys).
+    near_object_distance : float
+        A grasp frame whose hand is farther than this from every object gives grasp "none", m.
+    average_s : float
+        Pass 2 uses the hand averaged over ± this around the grasp frame, s [ours: the hand is
+        still there and glove noise is per sample; 0 uses the single frame].
+    retry_unknown_radius : float
+        When the contacts at the re-oriented pose fit no grasp rule (``unknown``) although
+        the object moved with the hand (so it was held), the search is repeated with the cost
+        radius widened to this, and its label is kept if it names a grasp, m; 0 disables
+        [ours: analysis.md's 2 cm. The default 1 cm radius (see ``SearchConfig.cost_radius``)
+        leaves out a digit that the tracker error put 1-2 cm off, which then stays off and
+        leaves the grasp unnamed].
+    """
+
+    contact_tolerance: float = 0.01
+    reorient: bool = True
+    near_object_distance: float = 0.05
+    average_s: float = 0.1
+    retry_unknown_radius: float = 0.02
+
+    def __post_init__(self) -> None:
+        v = self.retry_unknown_radius
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"GraspConfig.retry_unknown_radius: expected >= 0 m, found {v!r}")
+
+
+@dataclass(frozen=True)
+class GraspRecognition:
+    """What Pass 2 found at one grasp.
+
+    Attributes
+    ----------
+    label : GraspLabel or None
+        None when the hand was not at the object (grasp "none" without contacts).
+    web : ContactWeb or None
+        The contacts at the corrected hand (None with ``label``).
+    fingers : VirtualFingers or None
+    reorientation : Reorientation or None
+        The search's result (None when it was not run).
+    T_W_correction : (4, 4) float
+        The correction applied to the measured hand (identity without a search).
+    pivot_W : (3,) float
+        The point the search rotated about, m.
+    segments_W : HandSegments or None
+        The corrected hand (n == 1), in the world.
+    warnings : tuple of str
+        The search's and the retry's sentences (the label's, web's and fingers' own warnings
+        stay with them).
+    """
+
+    label: GraspLabel | None
+    web: ContactWeb | None
+    fingers: VirtualFingers | None
+    reorientation: Reorientation | None
+    T_W_correction: np.ndarray
+    pivot_W: np.ndarray
+    segments_W: HandSegments | None
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def id(self) -> str:
+        """The taxonomy leaf ("none" when the hand was not at the object)."""
+        return "none" if self.label is None else self.label.id
+
+    @property
+    def grasp_class(self) -> str | None:
+        """``"power"``, ``"precision"`` or None."""
+        return None if self.label is None else self.label.grasp_class
+
+
+def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy):
+    reo = None
+    T_corr = np.eye(4)
+    if config.reorient:
+        reo = reorient(segments, pivot_W, object_W.points, search, touched)
+        T_corr = reo.T_W_correction
+    seg_c = segments.transformed(T_corr)
+    web = contact_web(seg_c, object_W, config.contact_tolerance)
+    vf = virtual_fingers(web, fingers)
+    label = classify_grasp(web, vf, seg_c, taxonomy)
+    return reo, T_corr, seg_c, web, vf, label
+
+
+def recognize_grasp(
+    segments: HandSegments,
+    pivot_W: np.ndarray,
+    object_W: OrientedPoints,
+    *,
+    touched: bool = False,
+    subject: str = "the grasp",
+    object_name: str = "the object",
+    config: GraspConfig | None = None,
+    search: SearchConfig | None = None,
+    fingers: FingersConfig | None = None,
+    taxonomy: TaxonomyConfig | None = None,
+) -> GraspRecognition:
+    """Re-orient the measured hand, then its contact web, virtual fingers and grasp label.
+
+    Parameters
+    ----------
+    segments : HandSegments
+        The measured hand at the grasp (n == 1), in the world, m.
+    pivot_W : (3,) float
+        The tracker's sensor (the search rotates about it), m.
+    object_W : OrientedPoints
+        The object's oriented points posed in the world.
+    touched : bool
+        The object moved with the hand (see :func:`grasptrace.search.reorient`); then an
+        ``unknown`` label is searched again with ``config.retry_unknown_radius``.
+    subject, object_name : str
+        How the warnings name the grasp ("subtask 2") and the object.
+    config, search, fingers, taxonomy : optional
+        The passes' parameters (their defaults when not given).
+
+    Returns
+    -------
+    GraspRecognition
+    """
+    config, search = config or GraspConfig(), search or SearchConfig()
+    fingers, taxonomy = fingers or FingersConfig(), taxonomy or TaxonomyConfig()
+    pivot_W = np.asarray(pivot_W, dtype=float)
+    reo, T_corr, seg_c, web, vf, label = _chain(
+        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy
+    )
+    warnings = [] if reo is None else list(reo.warnings)
+    retry = config.retry_unknown_radius
+    if label.id == "unknown" and touched and reo is not None and retry > search.cost_radius:
+        # [ours] The object moved with the hand, so it was held: a digit the tracker error put
+        # beyond the cost radius may have been left off. Search again with the wider radius.
+        wide = dataclasses.replace(search, cost_radius=retry)
+        again = _chain(segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy)
+        if again[-1].id not in ("unknown", "none"):
+            warnings.append(
+                f"{subject}: the contacts fit no grasp rule though {object_name!r} moved with"
+                f" the hand; with the search's cost radius at {retry * 100:.0f} cm they make"
+                f" {again[-1].id!r}, which is kept"
+            )
+            warnings += list(again[0].warnings)
+            reo, T_corr, seg_c, web, vf, label = again
+    return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
+
+
+def grasp_at_frame(
+    track: HandTrack,
+    k: int,
+    object_W: OrientedPoints,
+    *,
+    touched: bool = False,
+    subject: str = "the grasp",
+    object_name: str = "the object",
+    config: GraspConfig | None = None,
+    search: SearchConfig | None = None,
+    fingers: FingersConfig | None = None,
+    taxonomy: TaxonomyConfig | None = None,
+) -> GraspRecognition:
+    """Pass 2 at a subtask's grasp frame: the still hand averaged there, then the chain.
+
+    Parameters
+    ----------
+    track : HandTrack
+    k : int
+        The grasp frame.
+    object_W : OrientedPoints
+        The object's oriented points posed in the world before the task.
+    touched, subject, object_name, config, search, fingers, taxonomy
+        As for :func:`recognize_grasp`.
+
+    Returns
+    -------
+    GraspRecognition
+        With ``label`` None (grasp "none") when the hand is farther than
+        ``config.near_object_distance`` from the object there.
+    """
+    config = config or GraspConfig()
+    span = max(float(track.t[-1] - track.t[0]), 1e-9)
+    half = int(round(config.average_s * track.n / span))
+    seg_k, pivot = track.averaged_at(k, half)
+    d = segment_surface_distances(seg_k, object_W.points)[0]
+    nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
+    if nearest > config.near_object_distance:
+        return GraspRecognition(
+            None, None, None, None, np.eye(4), np.asarray(pivot, dtype=float), None,
+            (f"{subject}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
+             f" {nearest * 100:.1f} cm from {object_name!r}: grasp 'none'",),
+        )  # fmt: skip
+    return recognize_grasp(
+        seg_k, pivot, object_W, touched=touched, subject=subject, object_name=object_name,
+        config=config, search=search, fingers=fingers, taxonomy=taxonomy,
+    )  # fmt: skip
