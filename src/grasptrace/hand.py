@@ -121,6 +121,23 @@ _PALM_ULNAR = (0.05, -0.35)
 _PALM_RADIAL = (0.05, 0.25)
 
 
+# The hand's size: defaults (a mid-sized adult hand) and the accepted ranges, m, exclusive.
+# One definition for the hand model, the recording reader and the importers. The ranges are
+# wide on purpose (a child's hand to a gloved one), only to catch other units or typos.
+HAND_LENGTH_DEFAULT = 0.19
+HAND_BREADTH_DEFAULT = 0.085
+HAND_SIZE_RANGES = {"hand_length": (0.05, 0.5), "hand_breadth": (0.03, 0.3)}
+
+
+def hand_size_problem(name: str, value) -> str | None:
+    """Why ``value`` is not an acceptable ``hand_length`` / ``hand_breadth`` (None if it is)."""
+    lo, hi = HAND_SIZE_RANGES[name]
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if ok and np.isfinite(value) and lo < value < hi:
+        return None
+    return f"expected a number of metres between {lo:g} and {hi:g}, found {value!r}"
+
+
 @dataclass(frozen=True)
 class HandModel:
     """Per-subject hand model parameters.
@@ -135,18 +152,16 @@ class HandModel:
     """
 
     side: str = "right"
-    hand_length: float = 0.19
-    hand_breadth: float = 0.085
+    hand_length: float = HAND_LENGTH_DEFAULT
+    hand_breadth: float = HAND_BREADTH_DEFAULT
 
     def __post_init__(self) -> None:
         if self.side not in ("right", "left"):
             raise GrasptraceError(f"hand side must be 'right' or 'left', found {self.side!r}")
-        for name in ("hand_length", "hand_breadth"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and np.isfinite(value) and 0.05 < value < 0.5):
-                raise GrasptraceError(
-                    f"{name} must be a number of metres between 0.05 and 0.5, found {value!r}"
-                )
+        for name in HAND_SIZE_RANGES:
+            problem = hand_size_problem(name, getattr(self, name))
+            if problem:
+                raise GrasptraceError(f"HandModel.{name}: {problem}")
 
     @property
     def capsule_radii(self) -> np.ndarray:

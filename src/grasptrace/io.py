@@ -22,8 +22,16 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from grasptrace.csvio import read_numeric_csv
 from grasptrace.errors import RecordingError
-from grasptrace.hand import KEYPOINT_NAMES, HandModel, glove_columns
+from grasptrace.hand import (
+    HAND_BREADTH_DEFAULT,
+    HAND_LENGTH_DEFAULT,
+    KEYPOINT_NAMES,
+    HandModel,
+    glove_columns,
+    hand_size_problem,
+)
 from grasptrace.transforms import apply_transform, make_transform
+from grasptrace.units import LENGTH_UNITS, RECORDING_LENGTH_UNITS
 
 __all__ = [
     "FORMAT",
@@ -39,7 +47,6 @@ __all__ = [
 
 FORMAT = "grasptrace-recording/1"
 GAP_THRESHOLD_S = 0.25
-_LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 _MESH_SUFFIXES = {".ply", ".stl", ".obj"}
 MAX_IMAGE_PIXELS = 4096 * 4096
 MAX_MESH_BYTES = 512 * 1024**2
@@ -376,7 +383,7 @@ def _read_tracker(root, meta, m: _Meta):
     if not isinstance(tr, dict):
         raise m.err("tracker", "expected a table")
     path, rel = _bundle_file(root, m.get(tr, "file", "tracker.", (str,)), m, "tracker.file")
-    units = m.choice(tr, "position_units", "tracker.", tuple(_LENGTH_UNITS))
+    units = m.choice(tr, "position_units", "tracker.", RECORDING_LENGTH_UNITS)
     orient = m.choice(tr, "orientation", "tracker.", ("azimuth-elevation-roll", "quaternion-wxyz"))
     T_W_S = m.transform(tr, "T_world_source", "tracker.")
     T_R_H = m.transform(tr, "T_sensor_hand", "tracker.")
@@ -385,7 +392,7 @@ def _read_tracker(root, meta, m: _Meta):
     else:
         cols = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
     table = read_numeric_csv(path, cols, label=rel)
-    pos = table[:, 1:4] * _LENGTH_UNITS[units]
+    pos = table[:, 1:4] * LENGTH_UNITS[units]
     _check_positions(pos, rel, ("x", "y", "z"), units)
     ok = np.all(np.isfinite(table[:, 1:]), axis=1)
     if orient == "azimuth-elevation-roll":
@@ -415,13 +422,13 @@ def _read_keypoints(root, meta, m: _Meta):
     if not isinstance(kt, dict):
         raise m.err("keypoints", "expected a table")
     path, rel = _bundle_file(root, m.get(kt, "file", "keypoints.", (str,)), m, "keypoints.file")
-    units = m.choice(kt, "units", "keypoints.", tuple(_LENGTH_UNITS), required=False, default="m")
+    units = m.choice(kt, "units", "keypoints.", RECORDING_LENGTH_UNITS, required=False, default="m")
     # [ours] "wrist": keypoints in a wrist-local frame with the global motion removed (vision
     # trackers often give these); recording.md v1 is silent, "world" is its meaning.
     m.choice(kt, "frame", "keypoints.", ("world", "wrist"), required=False, default="world")
     cols = ("t",) + tuple(f"{k}_{a}" for k in KEYPOINT_NAMES for a in "xyz")
     table = read_numeric_csv(path, cols, label=rel)
-    kp = table[:, 1:].reshape(-1, 21, 3) * _LENGTH_UNITS[units]
+    kp = table[:, 1:].reshape(-1, 21, 3) * LENGTH_UNITS[units]
     _check_positions(kp.reshape(len(kp), -1), rel, cols[1:], units)
     # A keypoint is missing where any of its coordinates is.
     kp[~np.all(np.isfinite(kp), axis=2)] = np.nan
@@ -573,8 +580,32 @@ def _read_points_ply(path: pathlib.Path, rel: str) -> np.ndarray:
     return pts
 
 
-def _read_mesh(path: pathlib.Path, rel: str, units: float):
+def read_mesh(path: str | pathlib.Path, rel: str | None = None, units: float = 1.0):
+    """Read an object mesh (PLY, STL or OBJ) strictly: the one mesh loader of grasptrace.
+
+    Parameters
+    ----------
+    path : path-like
+    rel : str, optional
+        How errors name the file (default: the path).
+    units : float
+        Metres per unit of the file's coordinates.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        In metres, processed (merged vertices), with faces and a surface area.
+
+    Raises
+    ------
+    RecordingError
+        Naming the file: an unknown suffix, an empty, truncated or oversized file, no faces,
+        non-finite or out-of-range indices, zero area, or a size no hand-held object has.
+    """
     import trimesh
+
+    path = pathlib.Path(path)
+    rel = str(path) if rel is None else rel
 
     suffix = path.suffix.lower()
     if suffix not in _MESH_SUFFIXES:
@@ -701,13 +732,14 @@ def load_recording(
     side = m.choice(meta, "hand", "", ("right", "left"))
     description = m.get(meta, "description", "", (str,), required=False, default="")
     subject = m.get(meta, "subject", "", (dict,), required=False, default={})
-    hl = m.number(subject, "hand_length", "subject.", required=False, default=0.19, positive=True)
-    hb = m.number(subject, "hand_breadth", "subject.", required=False, default=0.085,
-                  positive=True)  # fmt: skip
-    if not 0.05 < hl < 0.5:
-        raise m.err("subject.hand_length", f"expected metres between 0.05 and 0.5, found {hl}")
-    if not 0.03 < hb < 0.3:
-        raise m.err("subject.hand_breadth", f"expected metres between 0.03 and 0.3, found {hb}")
+    hl = m.number(subject, "hand_length", "subject.", required=False,
+                  default=HAND_LENGTH_DEFAULT, positive=True)  # fmt: skip
+    hb = m.number(subject, "hand_breadth", "subject.", required=False,
+                  default=HAND_BREADTH_DEFAULT, positive=True)  # fmt: skip
+    for key, value in (("hand_length", hl), ("hand_breadth", hb)):
+        problem = hand_size_problem(key, value)
+        if problem:
+            raise m.err(f"subject.{key}", problem)
     model = HandModel(side, hl, hb)
     warnings: list[str] = []
 
@@ -888,11 +920,11 @@ def load_recording(
             if not name or name in names:
                 raise m.err(key + ".name", f"object names must be unique and non-empty: {name!r}")
             names.add(name)
-            units = m.choice(spec, "units", key + ".", tuple(_LENGTH_UNITS), required=False,
+            units = m.choice(spec, "units", key + ".", RECORDING_LENGTH_UNITS, required=False,
                              default="m")  # fmt: skip
             opath, orel = _bundle_file(root, m.get(spec, "file", key + ".", (str,)), m,
                                        key + ".file")  # fmt: skip
-            mesh = _read_mesh(opath, orel, _LENGTH_UNITS[units])
+            mesh = read_mesh(opath, orel, LENGTH_UNITS[units])
             if not mesh.is_watertight:
                 warnings.append(f"{orel}: mesh is not watertight; normals may be unreliable")
             track_t = track_T = None

@@ -10,6 +10,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from grasptrace.hand import (
     TIP_INDICES,
@@ -132,10 +133,9 @@ class HandTrack:
         idx = idx[self.frame_valid[idx]]
         if half_window <= 0 or idx.size < 2:
             return self.segments_at(k), self.pivot_W[k]
-        U, _, Vt = np.linalg.svd(self.T_W_Hs[idx, :3, :3].sum(axis=0))
-        R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
         T = np.eye(4)
-        T[:3, :3] = R
+        # the chordal L2 mean: the rotation nearest (Frobenius) the samples' mean matrix
+        T[:3, :3] = Rotation.from_matrix(self.T_W_Hs[idx, :3, :3]).mean().as_matrix()
         T[:3, 3] = self.T_W_Hs[idx, :3, 3].mean(axis=0)
         pivot = self.pivot_W[idx].mean(axis=0)
         if self.glove_rad is not None:

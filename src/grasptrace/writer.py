@@ -33,6 +33,7 @@ from PIL import Image
 from grasptrace.errors import OutputError
 from grasptrace.hand import GLOVE18_COLUMNS, GLOVE22_COLUMNS, KEYPOINT_NAMES
 from grasptrace.transforms import pos_quat_wxyz_from_transform
+from grasptrace.units import RECORDING_LENGTH_UNITS
 
 __all__ = [
     "FORMAT",
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 FORMAT = "grasptrace-recording/1"
-LENGTH_UNITS = ("m", "cm", "mm", "in")
+LENGTH_UNITS = RECORDING_LENGTH_UNITS
 GLOVE_UNITS = ("deg", "rad", "raw")
 ORIENTATIONS = ("azimuth-elevation-roll", "quaternion-wxyz")
 RANGE_ROLES = ("before", "after")

@@ -17,6 +17,7 @@ import numpy as np
 from grasptrace.errors import ImportFormatError
 from grasptrace.hand import KEYPOINT_INDEX, HandModel
 from grasptrace.transforms import apply_transform
+from grasptrace.units import LENGTH_UNITS
 
 __all__ = [
     "ImportResult",
@@ -31,7 +32,6 @@ __all__ = [
 ]
 
 # Metres per unit, for the ``--units`` options of the importers.
-LENGTH_UNITS: dict[str, float] = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001}
 UP_AXES = ("y", "z")
 
 # Keypoints placed by the hand model from H alone (hand-model.md, base joint table, z = 0).

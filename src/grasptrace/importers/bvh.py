@@ -43,6 +43,7 @@ from grasptrace.importers._common import (
     unit_scale,
     write_bundle,
 )
+from grasptrace.io import read_mesh
 from grasptrace.transforms import make_transform, rot_x, rot_y, rot_z
 
 __all__ = [
@@ -501,7 +502,6 @@ def import_bvh(
     -------
     ImportResult
     """
-    import trimesh
 
     from grasptrace.writer import KeypointStream, ObjectModel
 
@@ -515,10 +515,7 @@ def import_bvh(
         bp = check_source(bvh_path, f"object {name!r} BVH")
         mp = check_source(mesh_path, f"object {name!r} mesh")
         ot, T = _object_track(bp, units, up)
-        try:
-            mesh = trimesh.load(mp, force="mesh")
-        except Exception as exc:  # trimesh raises many types for bad files
-            raise ImportFormatError(f"cannot read the mesh: {exc}", file=str(mp)) from None
+        mesh = read_mesh(mp)
         models.append(ObjectModel(name, mesh, "m", (ot, T)))
         extra.append(f"{name}: {bp.name} ({source_table('', '', bp)['sha256']}), mesh {mp.name}")
     description = (

@@ -36,7 +36,15 @@ from typing import Any
 import numpy as np
 
 from grasptrace.errors import ImportFormatError
-from grasptrace.hand import CAPSULE_KEYPOINTS, KEYPOINT_INDEX, KEYPOINT_NAMES, HandModel
+from grasptrace.hand import (
+    CAPSULE_KEYPOINTS,
+    HAND_BREADTH_DEFAULT,
+    HAND_LENGTH_DEFAULT,
+    KEYPOINT_INDEX,
+    KEYPOINT_NAMES,
+    HandModel,
+    hand_size_problem,
+)
 from grasptrace.importers._common import (
     DERIVED_FROM_H,
     ImportResult,
@@ -48,7 +56,9 @@ from grasptrace.importers._common import (
     unit_scale,
     write_bundle,
 )
+from grasptrace.io import read_mesh
 from grasptrace.transforms import apply_transform, make_transform
+from grasptrace.units import LENGTH_UNITS, RECORDING_LENGTH_UNITS
 
 __all__ = [
     "QualisysData",
@@ -439,11 +449,12 @@ def load_marker_map(path: str | os.PathLike | None = None) -> MarkerMap:
     subject = doc.get("subject", {})
     if not isinstance(subject, dict):
         raise _map_err(label, "subject", "expected a table")
-    hl = subject.get("hand_length", 0.19)
-    hb = subject.get("hand_breadth", 0.085)
-    for key, v in (("subject.hand_length", hl), ("subject.hand_breadth", hb)):
-        if not isinstance(v, int | float) or not 0.05 < v < 0.5:
-            raise _map_err(label, key, f"expected metres between 0.05 and 0.5, found {v!r}")
+    hl = subject.get("hand_length", HAND_LENGTH_DEFAULT)
+    hb = subject.get("hand_breadth", HAND_BREADTH_DEFAULT)
+    for key, v in (("hand_length", hl), ("hand_breadth", hb)):
+        problem = hand_size_problem(key, v)
+        if problem:
+            raise _map_err(label, f"subject.{key}", problem)
     htab = doc.get("hand")
     if not isinstance(htab, dict):
         raise _map_err(label, "hand", "expected a [hand] table with triad and T_triad_hand")
@@ -481,8 +492,9 @@ def load_marker_map(path: str | os.PathLike | None = None) -> MarkerMap:
         if mesh is not None and not isinstance(mesh, str):
             raise _map_err(label, f"{key}.mesh", f"expected a file name, found {mesh!r}")
         mesh_units = entry.get("mesh_units", "m")
-        if mesh_units not in ("m", "cm", "mm", "in"):
-            raise _map_err(label, f"{key}.mesh_units", f"expected m, cm, mm or in: {mesh_units!r}")
+        if mesh_units not in RECORDING_LENGTH_UNITS:
+            allowed = ", ".join(RECORDING_LENGTH_UNITS)
+            raise _map_err(label, f"{key}.mesh_units", f"expected {allowed}: {mesh_units!r}")
         T_tm = None
         if "T_triad_mesh" in entry:
             T_tm = _rigid(entry["T_triad_mesh"], label, f"{key}.T_triad_mesh")
@@ -681,7 +693,6 @@ def import_qualisys(
         Malformed TSV, a map naming markers the file does not have, a missing mesh, or no
         frame with the hand triad complete.
     """
-    import trimesh
 
     from grasptrace.writer import KeypointStream, ObjectModel
 
@@ -742,14 +753,7 @@ def import_qualisys(
         if not mp.is_absolute() and obj.name not in (meshes or {}):
             mp = src.parent / mp
         mp = check_source(mp, f"mesh of object {obj.name!r}")
-        try:
-            mesh = trimesh.load(mp, force="mesh")
-        except Exception as exc:  # trimesh raises many types for bad files
-            raise ImportFormatError(f"cannot read the mesh: {exc}", file=str(mp)) from None
-        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-            raise ImportFormatError("the mesh has no triangles", file=str(mp))
-        if obj.mesh_units != "m":
-            mesh.apply_scale({"cm": 0.01, "mm": 0.001, "in": 0.0254}[obj.mesh_units])
+        mesh = read_mesh(mp, units=LENGTH_UNITS[obj.mesh_units])
         objects.append(ObjectModel(obj.name, mesh, "m", (data.t[ok], T_W_O[ok])))
         mesh_sources.append(f"{obj.name}: {mp.name} sha256 {sha256_file(mp)}")
         if (~ok).any():

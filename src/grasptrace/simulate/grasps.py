@@ -35,6 +35,7 @@ from grasptrace.hand import (
     glove_to_keypoints_H,
     segments_from_glove,
 )
+from grasptrace.rotations import axis_angle_matrices
 from grasptrace.simulate.scenes import PlacedObject, Scene, SimulationError, sdf_gradient
 from grasptrace.transforms import apply_transform, invert_transform, make_transform, rot_x, rot_y
 
@@ -609,10 +610,8 @@ def _plan_cylinder_side(rng, model, scene, target, leaf):
 
 
 def rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix (3, 3) about a unit axis by ``angle`` rad (Rodrigues)."""
-    k = _unit(np.asarray(axis, float))
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
+    """Rotation matrix (3, 3) about an axis (made unit) by ``angle`` rad."""
+    return axis_angle_matrices(_unit(np.asarray(axis, float)), angle)
 
 
 def _plan_sphere(rng, model, scene, target, leaf):

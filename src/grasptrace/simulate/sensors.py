@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from grasptrace.errors import GrasptraceError
+from grasptrace.units import LENGTH_UNITS, RECORDING_LENGTH_UNITS
 from grasptrace.writer import GloveStream, TrackerStream
 
 __all__ = [
@@ -38,7 +39,7 @@ DEFAULT_GLOVE_GAIN_DEG = 0.6
 DEFAULT_GLOVE_OFFSET = 64.0
 ADC_MAX = 255
 # metres -> file units
-POSITION_SCALE = {"m": 1.0, "cm": 100.0, "mm": 1000.0, "in": 1.0 / 0.0254}
+POSITION_SCALE = {u: 1.0 / LENGTH_UNITS[u] for u in RECORDING_LENGTH_UNITS}  # units per metre
 
 
 def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
