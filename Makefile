@@ -19,8 +19,8 @@ demo: $(STAMP)
 	$(BIN)/grasptrace demo -o demo-out --force
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests bench
-	$(BIN)/ruff format --check src tests bench
+	$(BIN)/ruff check src tests bench tools
+	$(BIN)/ruff format --check src tests bench tools
 
 # pytest exits 5 when it collects no test: that is a failure here, not a pass.
 test: $(STAMP) lint

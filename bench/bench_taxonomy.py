@@ -27,6 +27,7 @@ import trimesh
 
 from grasptrace.contacts import contact_web
 from grasptrace.fingers import virtual_fingers
+from grasptrace.grasp import GraspConfig, recognize_grasp
 from grasptrace.hand import GLOVE18_COLUMNS, HandModel, segments_from_glove
 from grasptrace.surface import OrientedPoints, oriented_points_from_mesh
 from grasptrace.taxonomy import classify_grasp
@@ -71,9 +72,9 @@ def scene(posture, radius, axis_xz):
 
 
 def label_of(seg, obj):
-    web = contact_web(seg, obj)
-    vf = virtual_fingers(web)
-    return classify_grasp(web, vf, seg), web, vf
+    # the pipeline's chain (grasp.recognize_grasp) for a hand placed exactly: no search
+    g = recognize_grasp(seg, np.zeros(3), obj, config=GraspConfig(reorient=False))
+    return g.label, g.web, g.fingers
 
 
 def random_unit(rng):

@@ -17,6 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from golden import GOLDEN, GOLDEN_DIR, analyze_golden  # noqa: E402
+from task_compare import RUN_KEYS  # noqa: E402
 
 
 def main() -> int:
@@ -25,6 +26,8 @@ def main() -> int:
         for scenario, seed in GOLDEN:
             doc = analyze_golden(scenario, seed, pathlib.Path(tmp))
             path = GOLDEN_DIR / f"{scenario}-seed{seed}.task.json"
+            # what depends on the run, not on the analysis, is not kept (nor compared)
+            doc = {k: v for k, v in doc.items() if k not in RUN_KEYS}
             path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
             print(f"wrote {path.relative_to(ROOT)}")
     return 0

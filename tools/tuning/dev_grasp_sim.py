@@ -16,8 +16,8 @@ that table — exactly the candidate :func:`grasptrace.search.reorient` picks fo
 
 Run (tuning seeds < 100000; the benchmark uses seeds >= 100000):
 
-    .venv/bin/python bench/dev_grasp_sim.py --seeds 1-5
-    .venv/bin/python bench/dev_grasp_sim.py --seeds 100000-100004 --root /tmp/graspdev/bench
+    .venv/bin/python tools/tuning/dev_grasp_sim.py --seeds 1-5 --root SIMS --cache CACHE
+    .venv/bin/python tools/tuning/dev_grasp_sim.py --seeds 100000-100004 --root SIMS --cache CACHE
 
 The recommended variant is also run through :func:`grasptrace.pipeline.analyze` with
 ``--pipeline NAME`` to confirm the end-to-end numbers.
@@ -36,10 +36,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from grasptrace.config import Config, GraspConfig
-from grasptrace.contacts import contact_web
-from grasptrace.fingers import virtual_fingers
+from grasptrace.config import Config
+from grasptrace.grasp import GraspConfig, recognize_grasp
 from grasptrace.hand import GLOVE18_COLUMNS, SEGMENT_WEIGHTS, HandModel, segments_from_glove
 from grasptrace.io import load_recording
 from grasptrace.pipeline import analyze
@@ -47,7 +47,6 @@ from grasptrace.proximity import capsule_surface_distances, palm_surface_distanc
 from grasptrace.rotations import candidate_set
 from grasptrace.search import SearchConfig
 from grasptrace.surface import OrientedPoints, oriented_points_from_mesh
-from grasptrace.taxonomy import classify_grasp
 from grasptrace.transforms import apply_transform, make_transform, rotate_vectors
 
 SCENARIO_LEAVES = {
@@ -77,17 +76,14 @@ CLIP = 0.05
 
 
 #: Label margin of the simulated grasps (m); set from --margin.
-MARGIN = [0.0]
-
-
-def ensure_bundle(root: pathlib.Path, scenario: str, seed: int) -> pathlib.Path:
-    """The bundle ``root/<scenario>-<seed>``, simulated (bias 3–12°) if missing."""
+def ensure_bundle(root: pathlib.Path, scenario: str, seed: int, margin: float) -> pathlib.Path:
+    """The bundle ``root/<scenario>-<seed>``, simulated (bias 3–12°, label margin m) if missing."""
     out = root / f"{scenario}-{seed}"
     if not (out / "truth.json").exists():
         from grasptrace.simulate import simulate
 
         simulate(scenario, out, seed=seed, bias_deg=(3, 12), overwrite=out.exists(),
-                 label_margin_m=MARGIN[0])  # fmt: skip
+                 label_margin_m=margin)  # fmt: skip
     return out
 
 
@@ -135,12 +131,12 @@ def prepare(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
             entry.update(
                 k=k,
                 grasp_time=float(an.track.t[k]),
-                seg_meas=an.track.segments.frame(k),
+                seg_meas=an.track.segments_at(k),
                 pivot=an.track.pivot_W[k].copy(),
                 window=_window(an.track, k),
                 T_est=None if st.T_before is None else np.asarray(st.T_before),
                 est_object=st.object_name,
-                pipeline_noreorient=st.grasp["id"],
+                pipeline_noreorient=st.grasp_id,
                 T_W_H_meas=an.track.T_W_Hs[k].copy(),
             )
         out.append(entry)
@@ -163,11 +159,6 @@ def _window(track, k: int) -> dict:
         "valid": track.frame_valid[lo:hi].copy(),
         "model": track.model,
     }
-
-
-def _chordal_mean(R: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(R.sum(axis=0))
-    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
 
 
 def hand_at(entry: dict, mode: str):
@@ -203,7 +194,7 @@ def hand_at(entry: dict, mode: str):
         gi, pi = rng(0.0, gms), rng(-pms, pms)
         stat = np.median if m.group(3) else np.mean
     T = np.eye(4)
-    T[:3, :3] = _chordal_mean(w["T"][pi, :3, :3])
+    T[:3, :3] = Rotation.from_matrix(w["T"][pi, :3, :3]).mean().as_matrix()
     T[:3, 3] = w["T"][pi, :3, 3].mean(axis=0)
     glove = stat(w["glove"][gi], axis=0)[None]
     _, seg = segments_from_glove(glove, T[None], w["model"])
@@ -372,9 +363,9 @@ def choose(D: np.ndarray, v: Variant, angle: np.ndarray, moved: bool = False) ->
 
 
 def label_at(seg, obj: OrientedPoints, tolerance: float = 0.01):
-    web = contact_web(seg, obj, tolerance)
-    vf = virtual_fingers(web)
-    return classify_grasp(web, vf, seg), web
+    """The label and contact web of a hand placed as given (the pipeline's chain, no search)."""
+    g = recognize_grasp(seg, np.zeros(3), obj, config=GraspConfig(tolerance, reorient=False))
+    return g.label, g.web
 
 
 def rotated(seg, pivot: np.ndarray, R: np.ndarray):
@@ -411,8 +402,8 @@ def _class(leaf: str) -> str | None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1-5", help="e.g. 1-5 or 1,3,7")
-    ap.add_argument("--root", default="/tmp/graspdev/sims")
-    ap.add_argument("--cache", default="/tmp/graspdev/cache")
+    ap.add_argument("--root", required=True, type=pathlib.Path, help="simulated recordings")
+    ap.add_argument("--cache", required=True, type=pathlib.Path, help="distance-table cache")
     ap.add_argument("--scenarios", default=None, help="comma-separated (default: all 16)")
     ap.add_argument("--variants", default="all")
     ap.add_argument("--details", action="store_true", help="print each misclassified grasp")
@@ -430,7 +421,6 @@ def main(argv=None) -> int:
     ap.add_argument("--margin", type=float, default=0.0, help="simulator label margin, m")
     ap.add_argument("--hand", default="c100", help="measured-hand variant (see hand_at)")
     args = ap.parse_args(argv)
-    MARGIN[0] = args.margin
     if "-" in args.seeds:
         lo, hi = (int(x) for x in args.seeds.split("-"))
         seeds = list(range(lo, hi + 1))
@@ -451,7 +441,7 @@ def main(argv=None) -> int:
         i, n = (int(x) for x in args.part.split("/"))
         for sd, sc in jobs[i::n]:
             try:
-                for e in prepare(ensure_bundle(root, sc, sd), cache):
+                for e in prepare(ensure_bundle(root, sc, sd, args.margin), cache):
                     _use_hand(e, args.hand)
                     distance_table(e, cache, "est")
                     distance_table(e, cache, "true")
@@ -463,7 +453,7 @@ def main(argv=None) -> int:
             continue
         if True:
             try:
-                b = ensure_bundle(root, sc, sd)
+                b = ensure_bundle(root, sc, sd, args.margin)
                 for e in prepare(b, cache):
                     _use_hand(e, args.hand, root)
                     entries.append(e)
@@ -627,11 +617,9 @@ def localization_error(e: dict, T_est: np.ndarray) -> tuple[float, float, float]
     return float(dc), worst, surface
 
 
-def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """(3, 3) rotation about a unit axis by angle rad."""
-    k = np.asarray(axis, float) / np.linalg.norm(axis)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
+def _unit_vec(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
 
 
 def _short(name: str) -> str:
@@ -756,7 +744,7 @@ def run_pipeline(entries: list[dict], root: pathlib.Path, v: Variant) -> None:
         an = analyze(load_recording(root / b), cfg)
         truth = json.loads((root / b / "truth.json").read_text())
         for i, ts in enumerate(truth["subtasks"]):
-            got = an.subtasks[i].grasp["id"] if i < len(an.subtasks) else "missed"
+            got = an.subtasks[i].grasp_id if i < len(an.subtasks) else "missed"
             pairs.append((ts["grasp"], got))
     classes = [(_class(t), _class(p) if p in LEAF_SET else "x") for t, p in pairs]
     leaf_acc, cls_acc = score(pairs, classes)

@@ -1,7 +1,7 @@
 """Dev harness for Pass 1: simulate, segment, detect repetition and compare with truth.json.
 
-Run:  .venv/bin/python bench/dev_segmentation_sim.py [--seeds 1-5] [--leaf-seeds 1-2]
-      [--scenarios paper-cylinder,paper-screw] [--work /tmp/segdev] [--pillow] [-v]
+Run:  .venv/bin/python tools/tuning/dev_segmentation_sim.py [--seeds 1-5] [--leaf-seeds 1-2]
+      [--scenarios paper-cylinder,paper-screw] --work DIR [--pillow] [-v]
 
 Tuning seeds must stay below 100000 (``bench/bench_accuracy.py`` uses seeds from 100000 on).
 Bundles are simulated once with small range images (80 × 60: the hand and glove streams are
@@ -12,7 +12,7 @@ the subtask counts (found/true), the grasp and release time errors of the matche
 scenario follows, with the targets of issues 3 and 5.
 
 ``--pillow`` also imports and segments the Qualisys pillow recording
-(``/work/shared/data/qualisys-hand-pillow``; 21 reach–grasp–release cycles).
+(``../shared/data/qualisys-hand-pillow`` beside the repository; 21 reach–grasp–release cycles).
 """
 
 from __future__ import annotations
@@ -35,7 +35,9 @@ from grasptrace.repetition import detect_repetition
 from grasptrace.segmentation import segment_arrays
 from grasptrace.track import hand_track
 
-PILLOW = pathlib.Path("/work/shared/data/qualisys-hand-pillow/recording.tsv")
+# ../shared beside the repository root
+PILLOW = (pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "qualisys-hand-pillow"
+          / "recording.tsv")  # fmt: skip
 MAIN = ["paper-cylinder", "paper-stick", "paper-screw", "ntask"]
 
 
@@ -183,7 +185,7 @@ def summarize(label: str, evs: list[dict]) -> str:
 
 def pillow(work: pathlib.Path, verbose: bool) -> None:
     if not PILLOW.exists():
-        print("pillow: /work/shared/data absent, skipped")
+        print(f"pillow: {PILLOW} absent, skipped")
         return
     out = work / "pillow"
     if not (out / "recording.toml").exists():
@@ -215,7 +217,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1-5", help="seeds of the paper and N-task scenarios")
     ap.add_argument("--leaf-seeds", default="1-2", help="seeds of the grasp-<leaf> scenarios")
     ap.add_argument("--scenarios", default=None, help="comma-separated subset")
-    ap.add_argument("--work", default="/tmp/segdev", help="bundle cache")
+    ap.add_argument("--work", required=True, type=pathlib.Path, help="bundle cache folder")
     ap.add_argument("--no-simulate", action="store_true", help="use cached bundles only")
     ap.add_argument("--pillow", action="store_true", help="also the Qualisys pillow recording")
     ap.add_argument("-v", "--verbose", action="store_true", help="print the warnings")
