@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from grasptrace.csvio import read_numeric_csv
-from grasptrace.errors import RecordingError
+from grasptrace.errors import GrasptraceError, RecordingError
 from grasptrace.hand import (
     HAND_BREADTH_DEFAULT,
     HAND_LENGTH_DEFAULT,
@@ -30,7 +30,7 @@ from grasptrace.hand import (
     glove_columns,
     hand_size_problem,
 )
-from grasptrace.transforms import apply_transform, make_transform
+from grasptrace.transforms import apply_transform, check_transform, make_transform
 from grasptrace.units import LENGTH_UNITS, RECORDING_LENGTH_UNITS
 
 __all__ = [
@@ -247,18 +247,9 @@ class _Meta:
         if key not in table:
             return np.eye(4)
         try:
-            T = np.array(table[key], dtype=float)
-        except (TypeError, ValueError):
-            raise self.err(full, "expected a 4x4 array of numbers") from None
-        if T.shape != (4, 4):
-            raise self.err(full, f"expected a 4x4 matrix, found shape {T.shape}")
-        if not np.isfinite(T).all():
-            raise self.err(full, "expected finite numbers")
-        if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
-            raise self.err(full, f"last row must be [0, 0, 0, 1], found {T[3].tolist()}")
-        R = T[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
-            raise self.err(full, "the 3x3 part is not a rotation (orthonormal, det +1)")
+            T = check_transform(table[key], name=full)
+        except GrasptraceError as exc:
+            raise self.err(full, str(exc).removeprefix(f"{full}: ")) from None
         return T
 
 

@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 from grasptrace.elevation import ElevationMap, TablePlane, free_space_violation
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.surface import OrientedPoints, normals_from_points
-from grasptrace.transforms import apply_transform, make_transform
+from grasptrace.transforms import apply_transform, check_transform, make_transform
 
 __all__ = [
     "RegistrationConfig",
@@ -337,25 +337,6 @@ def _check_vector(v: np.ndarray, name: str) -> np.ndarray:
     return a
 
 
-def _check_poses(T: np.ndarray) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
-    if T.shape == (4, 4):
-        T = T[None]
-    if T.ndim != 3 or T.shape[1:] != (4, 4) or T.shape[0] == 0:
-        raise GrasptraceError(
-            f"T_W_O_init: expected a (4, 4) or (k, 4, 4) pose array, found {T.shape}"
-        )
-    R = T[:, :3, :3]
-    ortho = np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)).max(axis=(1, 2))
-    bad = (ortho > 1e-6) | (np.linalg.det(R) < 0) | ~np.all(np.isfinite(T), axis=(1, 2))
-    if bad.any():
-        raise GrasptraceError(
-            f"T_W_O_init: expected rigid transforms (orthonormal rotation, det +1), found "
-            f"{int(bad.sum())} that are not (first: index {int(np.flatnonzero(bad)[0])})"
-        )
-    return T
-
-
 # ----------------------------------------------------------------------------------------------
 # The fit
 
@@ -632,7 +613,7 @@ def _fit_starts(
     """3DTM from each start on one scene (trees and normals built once), scored."""
     scene, warnings = _check_scene(scene_points_W)
     camera = _check_vector(camera_center_W, "camera_center_W")
-    inits = _check_poses(T_W_O_init)
+    inits = check_transform(T_W_O_init, name="T_W_O_init", batch=True, atol=1e-6)
     occ = None
     if occluders_W is not None:
         o = np.asarray(occluders_W, dtype=float)

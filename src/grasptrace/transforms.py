@@ -10,7 +10,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from grasptrace.errors import GrasptraceError
+
 __all__ = [
+    "check_transform",
     "make_transform",
     "invert_transform",
     "apply_transform",
@@ -22,6 +25,61 @@ __all__ = [
     "rot_y",
     "rot_z",
 ]
+
+
+def check_transform(T, *, name: str = "T", batch: bool = False, atol: float = 1e-5) -> np.ndarray:
+    """Validate rigid transforms at a boundary (pytransform3d's ``check_transform``).
+
+    Parameters
+    ----------
+    T : array_like, (4, 4), or (k, 4, 4) with ``batch``
+    name : str
+        How the error names the value (a key, an argument).
+    batch : bool
+        Accept a (4, 4) or a non-empty (k, 4, 4) array and return (k, 4, 4).
+    atol : float
+        Tolerance of the orthonormality and of the last row.
+
+    Returns
+    -------
+    (4, 4) or (k, 4, 4) float
+        A float copy.
+
+    Raises
+    ------
+    GrasptraceError
+        Naming ``name``: not numbers, the wrong shape, non-finite entries, a last row other
+        than [0, 0, 0, 1], or a 3×3 part that is not a rotation (orthonormal, det +1).
+    """
+    try:
+        A = np.array(T, dtype=float)
+    except (TypeError, ValueError):
+        raise GrasptraceError(f"{name}: expected a 4x4 array of numbers") from None
+    if batch and A.shape == (4, 4):
+        A = A[None]
+    if (batch and (A.ndim != 3 or A.shape[1:] != (4, 4) or A.shape[0] == 0)) or (
+        not batch and A.shape != (4, 4)
+    ):
+        want = "a (4, 4) or (k, 4, 4) pose array" if batch else "a 4x4 matrix"
+        raise GrasptraceError(f"{name}: expected {want}, found shape {A.shape}")
+    B = A.reshape(-1, 4, 4)
+    which = ""
+    if not np.isfinite(B).all():
+        bad = ~np.all(np.isfinite(B), axis=(1, 2))
+        problem = "expected finite numbers"
+    elif not np.allclose(B[:, 3], [0, 0, 0, 1], atol=atol):
+        bad = ~np.all(np.isclose(B[:, 3], [0, 0, 0, 1], atol=atol), axis=1)
+        problem = f"last row must be [0, 0, 0, 1], found {B[np.argmax(bad), 3].tolist()}"
+    else:
+        R = B[:, :3, :3]
+        ortho = np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)).max(axis=(1, 2))
+        bad = (ortho > atol) | (np.linalg.det(R) < 0)
+        problem = "the 3x3 part is not a rotation (a rigid transform: orthonormal, det +1)"
+    if bad.any():
+        if batch:
+            which = f" ({int(bad.sum())} of {len(B)}; first: index {int(np.argmax(bad))})"
+        raise GrasptraceError(f"{name}: {problem}{which}")
+    return A
 
 
 def make_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
