@@ -87,12 +87,20 @@ def test_fk_rejects_wrong_shapes():
 
 
 def test_flexion_moves_fingers_palmar():
-    """Positive flexion moves the tips toward -z (palmar) for both hands."""
+    """Positive flexion moves the tips toward -z (palmar) for both hands, by the bone lengths.
+
+    The index MCP flexed 45° alone (PIP 0, so DIP 0): the straight finger of length
+    (0.265 + 0.143 + 0.097) HL turns about the MCP (0.447 HL, ±0.251 HB) toward the palm.
+    """
     glove = np.zeros((1, 18))
     glove[0, GLOVE18_COLUMNS.index("index_mcp")] = np.deg2rad(45)
-    for side in ("right", "left"):
+    hl, hb = 0.19, 0.085
+    length = (0.265 + 0.143 + 0.097) * hl
+    for side, y in (("right", 0.251 * hb), ("left", -0.251 * hb)):
         kp = glove_to_keypoints_H(glove, HandModel(side))
-        assert kp[0, 8, 2] < -0.05
+        s = np.sqrt(0.5)
+        np.testing.assert_allclose(kp[0, 8], [0.447 * hl + length * s, y, -length * s], atol=1e-12)
+        np.testing.assert_allclose(kp[0, 5], [0.447 * hl, y, 0.0], atol=1e-12)
 
 
 def test_hand_frames_from_fk_keypoints_recover_pose():

@@ -41,7 +41,8 @@ def test_object_follows_rigid_hand_motion():
     T_W_O_k = make_transform(np.eye(3), [0.12, -0.01, 0.15])
     ids = np.array([6, 9, 12])  # index, middle, ring distal
     pts = kp[k, [8, 12, 16]]
-    m = object_motion(seg, T_W_Hs, k, n - 1, T_W_O_k, ids, pts)
+    m = object_motion(seg, T_W_Hs, k=k, end=n - 1, T_W_O_k=T_W_O_k, contact_segment_ids=ids,
+                      contact_points_W=pts)  # fmt: skip
     expected = T_W_Hs @ invert_transform(T_W_Hs[0]) @ T_W_O_k
     assert np.allclose(m.T_W_Os, expected, atol=1e-9)
     assert np.allclose(m.D, np.eye(4), atol=1e-9)
@@ -59,7 +60,8 @@ def test_distal_motion_of_fingers_moves_object():
     ids = np.array([3, 6, 9, 12])  # thumb_dist, index_dist, middle_dist, ring_dist
     pts = kp[0, [4, 8, 12, 16]]
     T_W_O_k = make_transform(np.eye(3), kp[0, [4, 8, 12, 16]].mean(axis=0))
-    m = object_motion(seg, T_W_Hs, 0, n - 1, T_W_O_k, ids, pts)
+    m = object_motion(seg, T_W_Hs, k=0, end=n - 1, T_W_O_k=T_W_O_k, contact_segment_ids=ids,
+                      contact_points_W=pts)  # fmt: skip
     assert m.dominant == "distal" and m.distal_path_m > 0.01
     # The object's centre follows the contacts' weighted centroid.
     w = np.array([1.0, 1.0, 1.0, 1.0])

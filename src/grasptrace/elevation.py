@@ -120,13 +120,6 @@ class ElevationMap:
         inside = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] < ny)
         return p_P, np.where(inside, ij[:, 1], 0), np.where(inside, ij[:, 0], 0), inside
 
-    def cell_centres_P(self) -> tuple[np.ndarray, np.ndarray]:
-        """Plane coordinates of the cell centres: x (nx,), y (ny,), metres."""
-        ny, nx = self.heights.shape
-        x = self.origin[0] + self.cell * (np.arange(nx) + 0.5)
-        y = self.origin[1] + self.cell * (np.arange(ny) + 0.5)
-        return x, y
-
 
 @dataclass(frozen=True)
 class Region:

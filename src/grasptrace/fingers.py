@@ -109,12 +109,6 @@ class VirtualFingers:
     unit_directions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     warnings: tuple[str, ...] = ()
 
-    def direction_of(self, unit: str) -> np.ndarray | None:
-        """Unit force direction (3,) of a digit or the palm, or None if it does not touch."""
-        if unit not in self.units:
-            return None
-        return self.unit_directions[self.units.index(unit)]
-
     def to_json(self) -> dict:
         """``{"virtual_fingers": [...], "grasp_cohesive_index": float | None}`` (§7)."""
         gci = self.grasp_cohesive_index

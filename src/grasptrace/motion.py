@@ -174,6 +174,7 @@ def weighted_rigid_fit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.nd
 def object_motion(
     segments: HandSegments,
     T_W_Hs: np.ndarray,
+    *,
     k: int,
     end: int,
     T_W_O_k: np.ndarray,

@@ -50,7 +50,10 @@ def _moved(st, track: HandTrack, g, T_W_O_before: np.ndarray):
     seg_m = track.segments_at(frames).transformed(T_W_Hs_c @ invert_transform(track.T_W_Hs[frames]))
     ids = np.array([SEGMENT_INDEX[c.segment] for c in g.web.contacts], dtype=int)
     pts = np.array([c.hand_point for c in g.web.contacts]).reshape(-1, 3)
-    motion = object_motion(seg_m, T_W_Hs_c, 0, end - k, T_W_O_before, ids, pts)
+    motion = object_motion(
+        seg_m, T_W_Hs_c, k=0, end=end - k, T_W_O_k=T_W_O_before, contact_segment_ids=ids,
+        contact_points_W=pts,
+    )  # fmt: skip
     return dataclasses.replace(motion, frames=motion.frames + k)
 
 
