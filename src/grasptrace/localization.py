@@ -38,7 +38,7 @@ __all__ = [
     "TableScene",
     "ObjectLocalization",
     "AfterLocalization",
-    "TrackError",
+    "TrackComparison",
     "table_scene",
     "locate_before",
     "refine_after",
@@ -203,7 +203,7 @@ class AfterLocalization:
 
 
 @dataclass(frozen=True)
-class TrackError:
+class TrackComparison:
     """How far the object trajectory derived from the hand lies from a measured pose track.
 
     Attributes
@@ -517,12 +517,12 @@ def refine_after(
 
 def track_error(
     obj: ObjectInfo | None, track: HandTrack, motion: ObjectMotion
-) -> TrackError | None:
+) -> TrackComparison | None:
     """How far the derived object trajectory lies from a measured pose track.
 
     Returns
     -------
-    TrackError or None
+    TrackComparison or None
         None without a track, or when no frame of the motion falls within it.
     """
     if obj is None or obj.track_t is None:
@@ -533,4 +533,4 @@ def track_error(
         return None
     i = np.clip(np.searchsorted(obj.track_t, tt[ok]), 0, obj.track_t.size - 1)
     err = np.linalg.norm(motion.T_W_Os[ok, :3, 3] - obj.track_T_W_O[i, :3, 3], axis=1)
-    return TrackError(float(np.median(err)), float(np.max(err)), int(ok.sum()))
+    return TrackComparison(float(np.median(err)), float(np.max(err)), int(ok.sum()))

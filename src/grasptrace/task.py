@@ -21,7 +21,7 @@ from grasptrace.config import Config, config_to_dict
 from grasptrace.errors import OutputError
 from grasptrace.grasp import GraspRecognition
 from grasptrace.io import Recording
-from grasptrace.localization import AfterLocalization, ObjectLocalization, TrackError
+from grasptrace.localization import AfterLocalization, ObjectLocalization, TrackComparison
 from grasptrace.motion import ObjectMotion
 from grasptrace.output import write_json, write_text_atomic
 from grasptrace.profiles import Profiles
@@ -69,7 +69,7 @@ class SubtaskResult:
     after : AfterLocalization or None
         3DTM on the 'after' image (its ``T_W_O`` None when the fit did not converge).
     repetitive : tuple of RepetitiveInterval
-    track_error : TrackError or None
+    track_error : TrackComparison or None
     """
 
     index: int
@@ -83,7 +83,7 @@ class SubtaskResult:
     T_after_predicted: np.ndarray | None = None
     after: AfterLocalization | None = None
     repetitive: tuple[RepetitiveInterval, ...] = ()
-    track_error: TrackError | None = None
+    track_error: TrackComparison | None = None
 
     @property
     def object_name(self) -> str | None:
@@ -247,7 +247,7 @@ def _repetitive(intervals) -> list[dict]:
     ]  # fmt: skip
 
 
-def _track_error(e: TrackError) -> dict:
+def _track_comparison(e: TrackComparison) -> dict:
     return {
         "median_position_error_m": float(e.median_position_error_m),
         "max_position_error_m": float(e.max_position_error_m),
@@ -276,7 +276,7 @@ def task_document(analysis: Analysis) -> dict:
                 else _registration(r.after.registration),
             }
             if r.track_error is not None:
-                obj["track_error"] = _track_error(r.track_error)
+                obj["track_error"] = _track_comparison(r.track_error)
         motion = None
         if r.motion is not None:
             motion = {
