@@ -14,6 +14,7 @@ from grasptrace.elevation import (
     elevation_map,
     fit_table_plane,
     free_space_violation,
+    height_under,
     largest_region,
     vanished_points,
 )
@@ -185,6 +186,20 @@ def test_thin_tall_change_is_kept_by_its_volume():
     speck = _box_top((0.0, 0.0015), (0.03, 0.002), 0.006, step=0.001)
     m_s = elevation_map(np.vstack([table, speck]), plane, bounds=bounds)
     assert difference_regions(m_s, m_a, min_cells=20, min_volume=2e-6) == ()
+
+
+def test_height_under_is_what_the_taken_object_stood_on():
+    rng = np.random.default_rng(11)
+    table = _table(rng, noise=0.0)
+    jar = _box_top((0.05, 0.0), (0.04, 0.04), 0.095)  # stays
+    cap = _box_top((0.05, 0.0), (0.04, 0.04), 0.12)  # taken off the jar
+    block = _box_top((-0.1, 0.0), (0.03, 0.03), 0.04)  # taken off the table
+    plane = fit_table_plane(table, rng=0)
+    bounds = (-0.3, -0.2, 0.3, 0.2)
+    m_a = elevation_map(np.vstack([table, jar]), plane, bounds=bounds)
+    assert height_under(cap, m_a) == pytest.approx(0.095, abs=1e-9)
+    assert height_under(block, m_a) == pytest.approx(0.0, abs=1e-9)
+    assert height_under(cap + [5.0, 0.0, 0.0], m_a) is None  # off the map
 
 
 def test_vanished_points_are_those_of_the_moved_object():

@@ -134,3 +134,59 @@ def test_refine_after_reports_an_image_without_the_object(cylinder):
     after, w = refine_after(0, scene.models["cylinder"], away, scene.after, config=LOC,
                             registration=REG)  # fmt: skip
     assert after is None and "no points near the predicted pose" in w[0]
+
+
+def _cap_off_its_jar(rng: int):
+    """A cap taken off its jar and put on the table: models, range images, fingertips, truth."""
+    import trimesh
+    from test_registration import CAMERA, _posed, _render
+
+    from grasptrace.io import RangeImage
+    from grasptrace.surface import oriented_points_from_mesh
+    from grasptrace.transforms import make_transform, rot_z
+
+    jar_h, cap_h, r_cap = 0.095, 0.026, 0.035
+    jar = trimesh.creation.cylinder(radius=r_cap - 0.003, height=jar_h, sections=48)
+    cap = trimesh.creation.cylinder(radius=r_cap, height=cap_h, sections=48)
+    T_jar = make_transform(np.eye(3), [0.02, 0.05, jar_h / 2])
+    T_cap = make_transform(rot_z(0.3), [0.02, 0.05, jar_h + cap_h / 2])
+    T_cap_after = make_transform(np.eye(3), [-0.12, 0.0, cap_h / 2])
+    kw = {"target": (0.02, 0.05, 0.0), "size": (640, 480), "f": 525.0, "noise": 0.0005}
+    before = _render([_posed(jar, T_jar), _posed(cap, T_cap)], rng=rng, **kw)
+    after = _render([_posed(jar, T_jar), _posed(cap, T_cap_after)], rng=rng + 1, **kw)
+    models = {"jar": oriented_points_from_mesh(jar), "cap": oriented_points_from_mesh(cap)}
+    ang = np.linspace(0, 2 * np.pi, 5, endpoint=False)
+    tips = np.column_stack([0.02 + (r_cap + 0.008) * np.cos(ang),
+                            0.05 + (r_cap + 0.008) * np.sin(ang),
+                            np.full(5, jar_h + cap_h / 2)])  # fmt: skip
+    images = [RangeImage(r, r, "points-ply", p, CAMERA, None) for r, p in
+              (("before", before), ("after", after))]  # fmt: skip
+    return models, images, tips, T_cap
+
+
+def _hand_with_tips(tips):
+    kp = np.full((1, 21, 3), np.nan)
+    kp[0, [4, 8, 12, 16, 20]] = tips
+    palm = types.SimpleNamespace(palm=(tips[:4] + [0.0, 0.0, 0.03])[None])
+    track = types.SimpleNamespace(keypoints_W=kp, segments_at=lambda k: palm)
+    st = types.SimpleNamespace(index=0, grasp_frame_index=0, grasp_time=1.0, pregrasp=(0.0, 1.0))
+    return track, st
+
+
+@pytest.mark.parametrize("rng", [15, 21])
+def test_a_cap_taken_off_its_jar_is_the_cap(rng):
+    # The jar stays: the 'after' image stands high under the cap's vanished points, so the cap
+    # stood on it; fitted up to the region's top and chosen by the fingertips, the cap is
+    # found where it was, not the jar raised to the cap's top (which explains more points).
+    from grasptrace.localization import scene_of_images
+
+    models, (before, after), tips, T_cap = _cap_off_its_jar(rng)
+    scene = scene_of_images(models, before, after, config=LOC)
+    track, st = _hand_with_tips(tips)
+    loc, warnings = locate_before(st, track, types.SimpleNamespace(objects=()), scene,
+                                  config=LOC, registration=REG)  # fmt: skip
+    assert (loc.name, loc.method, loc.converged, loc.from_taken_region) == (
+        "cap", "3DTM", True, True,
+    )  # fmt: skip
+    centre = loc.T_W_O[:3, :3] @ models["cap"].points.mean(axis=0) + loc.T_W_O[:3, 3]
+    assert np.linalg.norm(centre - T_cap[:3, 3]) < 0.002 and warnings == ()

@@ -528,6 +528,29 @@ def vanished_points(
     return gone
 
 
+def height_under(points_W: np.ndarray, other: ElevationMap) -> float | None:
+    """The median height of ``other`` under some points: what they stood on, m.
+
+    For the points of an object taken away (``vanished_points`` of the 'before' image) and
+    the 'after' map, this is the height of whatever the object stood on: the table (about 0),
+    or another object that stayed (a jar whose cap was taken off) [ours].
+
+    Parameters
+    ----------
+    points_W : (m, 3) float
+    other : ElevationMap
+
+    Returns
+    -------
+    float or None
+        None when no point falls on a cell ``other`` observed.
+    """
+    pts = _as_points(points_W, "points_W")
+    _, i, j, inside = other.cells_of(pts)
+    seen = inside & other.valid[i, j]
+    return float(np.median(other.heights[i[seen], j[seen]])) if seen.any() else None
+
+
 def free_space_violation(
     emap: ElevationMap, points_W: np.ndarray, tolerance: float = 0.005
 ) -> float:

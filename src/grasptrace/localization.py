@@ -22,6 +22,7 @@ from grasptrace.elevation import (
     difference_regions,
     elevation_map,
     fit_table_plane,
+    height_under,
     vanished_points,
 )
 from grasptrace.errors import GrasptraceError
@@ -40,6 +41,7 @@ __all__ = [
     "AfterLocalization",
     "TrackComparison",
     "table_scene",
+    "scene_of_images",
     "locate_before",
     "refine_after",
     "track_error",
@@ -265,7 +267,9 @@ def stack_under(
     return top, high - plane.normal * float(plane.heights(high[None])[0])
 
 
-def table_scene(recording: Recording, n_subtasks: int, *, config: LocalizationConfig) -> TableScene:
+def table_scene(
+    recording: Recording, n_subtasks: int, *, config: LocalizationConfig
+) -> TableScene:
     """The models' oriented points, the table plane and the before/after difference regions.
 
     Parameters
@@ -283,9 +287,19 @@ def table_scene(recording: Recording, n_subtasks: int, *, config: LocalizationCo
     """
     models = {o.name: oriented_points_from_mesh(o.mesh) for o in recording.objects}
     before, after = recording.range_image("before"), recording.range_image("after")
-    base = TableScene(models=models, before=before, after=after)
     if before is None or not n_subtasks or not models:
-        return base
+        return TableScene(models=models, before=before, after=after)
+    return scene_of_images(models, before, after, config=config)
+
+
+def scene_of_images(
+    models: dict[str, OrientedPoints],
+    before: RangeImage,
+    after: RangeImage | None,
+    *,
+    config: LocalizationConfig,
+) -> TableScene:
+    """:func:`table_scene` from the models and the range images themselves."""
     try:
         plane = fit_table_plane(before.points_W, rng=0, inlier_band=config.table_inlier_band)
     except GrasptraceError as exc:
@@ -321,6 +335,13 @@ def _hand_point(track: HandTrack, k: int) -> np.ndarray:
     """A point standing for the hand at frame k: mean of the palm corners and fingertips."""
     pts = np.concatenate([track.segments_at(k).palm[0], track.keypoints_W[k, list(TIP_INDICES)]])
     return np.nanmean(pts, axis=0)
+
+
+def _fingertips(track: HandTrack, k: int) -> np.ndarray | None:
+    """(j, 3) float: the fingertips seen at frame k, or None."""
+    tips = track.keypoints_W[k, list(TIP_INDICES)]
+    tips = tips[np.all(np.isfinite(tips), axis=1)]
+    return tips if tips.shape[0] else None
 
 
 def _track_pose(obj: ObjectInfo, t: float) -> np.ndarray:
@@ -415,7 +436,16 @@ def locate_before(
                 near = np.linalg.norm(pts - region.centroid_W, axis=1) <= 2 * reach
                 others = pts[~gone & near]
     stacked = False
-    tips = None
+    tips = _fingertips(track, st.grasp_frame_index)
+    if own is not None:
+        # [ours] An object lifted off another (a cap unscrewed from its jar, a block off a
+        # stack) leaves its support behind: the 'after' image stands high under the points
+        # that vanished. Then it stood on the support, up to the region's top, and the model
+        # the grasping fingertips are nearest to is the one that moved (the jar explains more
+        # of the points but stayed).
+        floor = height_under(own, scene.after_map)
+        stacked = floor is not None and floor > config.stack_min_height and tips is not None
+    near_tips = tips if stacked else None
     if gross is None:
         # [ours] no difference region: the object is where the hand grasped it
         gross = hand_at_grasp - scene.plane.normal * float(
@@ -427,9 +457,8 @@ def locate_before(
         )
         # It may stand on another object (a cap turned on its jar): fit it up to the top of
         # what stands under the fingertips too, and prefer the model they are nearest to.
-        tips = track.keypoints_W[st.grasp_frame_index, list(TIP_INDICES)]
-        tips = tips[np.all(np.isfinite(tips), axis=1)]
-        if tips.shape[0]:
+        near_tips = tips
+        if tips is not None:
             # The tallest thing under any fingertip (a thumb pressed on a key's side stands
             # by the key's top, the curled fingers over the table); the gross position under
             # it (a thin key held by its side lies 3-4 cm from the hand's centre).
@@ -437,8 +466,6 @@ def locate_before(
             if stack is not None:
                 stacked = True
                 top, gross = stack
-        else:
-            tips = None
     cam = scene.before.camera_center_W
     if cam is None:
         cam = gross + np.array([0.0, 0.0, config.camera_fallback_height])
@@ -446,7 +473,7 @@ def locate_before(
     points = scene.before.points_W if own is None else own
     choice = localize_best(
         scene.models, points, gross, cam, table_plane=scene.plane, config=registration,
-        top_height=top, occluders_W=others, stacked=stacked, near_W=tips,
+        top_height=top, occluders_W=others, stacked=stacked, near_W=near_tips,
         free_space=scene.before_map,
     )  # fmt: skip
     if not choice.result.converged:
