@@ -11,6 +11,7 @@ from grasptrace.errors import GrasptraceError
 from grasptrace.surface import (
     OrientedPoints,
     _greedy_min_distance,
+    crop_near,
     normals_from_points,
     object_spacing,
     oriented_points_from_mesh,
@@ -139,3 +140,39 @@ def test_normals_from_points_plane_faces_viewpoint():
     n = normals_from_points(pts, viewpoint=np.array([0.5, 0.5, -3.0]), k=10)
     expected = np.array([tilt[0], tilt[1], -1.0]) / np.linalg.norm([tilt[0], tilt[1], -1.0])
     np.testing.assert_allclose(n, np.tile(expected, (500, 1)), atol=1e-9)
+
+
+def _crop_brute_force(points, centres, radius):
+    """The points within radius of any centre, one point and one centre at a time."""
+    kept = []
+    for p in points:
+        for c in np.atleast_2d(centres):
+            if np.sqrt(sum((p[j] - c[j]) ** 2 for j in range(3))) <= radius:
+                kept.append(p)
+                break
+    return np.array(kept).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("n_centres", [1, 2, 8, 9, 40])
+def test_crop_near_matches_a_brute_force_loop(n_centres):
+    rng = np.random.default_rng(17)
+    points = rng.uniform(-0.3, 0.3, (600, 3))
+    points[::50] = np.nan  # missing range readings are never kept
+    centres = rng.uniform(-0.2, 0.2, (n_centres, 3))
+    got = crop_near(points, centres, 0.12)
+    want = _crop_brute_force(points, centres, 0.12)
+    assert 0 < len(got) < 600
+    np.testing.assert_array_equal(got, want)
+
+
+def test_crop_near_edges():
+    pts = np.array([[0.1, 0.0, 0.0], [0.0, 0.25, 0.0], [0.5, 0.0, 0.0]])
+    # A single (3,) centre; a point at exactly the radius is kept, in both code paths.
+    np.testing.assert_array_equal(crop_near(pts, np.zeros(3), 0.1), pts[:1])
+    far = np.full((20, 3), 9.0)
+    np.testing.assert_array_equal(crop_near(pts, np.vstack([far, np.zeros(3)]), 0.25), pts[:2])
+    assert crop_near(pts[:0], np.zeros(3), 1.0).shape == (0, 3)
+    with pytest.raises(GrasptraceError, match="radius"):
+        crop_near(pts, np.zeros(3), -1.0)
+    with pytest.raises(GrasptraceError, match="centres"):
+        crop_near(pts, np.zeros((2, 2)), 1.0)

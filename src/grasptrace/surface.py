@@ -22,6 +22,7 @@ __all__ = [
     "object_spacing",
     "oriented_points_from_mesh",
     "normals_from_points",
+    "crop_near",
     "SPACING_MIN",
     "SPACING_MAX",
 ]
@@ -34,6 +35,9 @@ _DIAGONAL_DIVISOR = 40.0  # [ours]
 _OVERSAMPLING = 12.0
 _SAMPLING_SEED = 0  # fixed: the same mesh always gives the same points
 _CACHE_SIZE = 16
+# [ours] up to this many centres the (points x centres) distance table is built at once
+# (8 doubles a point); beyond it a k-d tree over the centres keeps memory linear in the points.
+_CROP_TABLE_MAX_CENTRES = 8
 
 
 @dataclass(frozen=True)
@@ -280,3 +284,52 @@ def normals_from_points(points: np.ndarray, viewpoint: np.ndarray, k: int = 12) 
     flip = np.einsum("mi,mi->m", n, vp - pts) < 0
     n[flip] *= -1.0
     return n
+
+
+def crop_near(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """The points within ``radius`` of any of the centres (in their original order).
+
+    Cropping a range image around where an object is (or is predicted to be) before fitting
+    or drawing it: one function for the pipeline and the report.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        m, any frame.
+    centres : (3,) or (c, 3) float
+        m, the same frame.
+    radius : float
+        m, >= 0; a point at exactly ``radius`` is kept.
+
+    Returns
+    -------
+    (k, 3) float
+        The kept rows of ``points``.
+
+    Raises
+    ------
+    GrasptraceError
+        If the shapes are wrong, the centres not finite or the radius not a finite length >= 0.
+    """
+    pts = np.asarray(points, dtype=float)
+    c = np.asarray(centres, dtype=float)
+    c = c.reshape(1, 3) if c.shape == (3,) else c
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise GrasptraceError(f"crop_near: points: expected (n, 3), found {pts.shape}")
+    if c.ndim != 2 or c.shape[1] != 3 or not np.isfinite(c).all():
+        raise GrasptraceError(f"crop_near: centres: expected finite (c, 3), found {c.shape}")
+    if not (np.isfinite(radius) and radius >= 0.0):
+        raise GrasptraceError(f"crop_near: radius must be a finite length >= 0 m, found {radius}")
+    if len(pts) == 0 or len(c) == 0:
+        return pts[:0]
+    if len(c) <= _CROP_TABLE_MAX_CENTRES:
+        # |p - c|² for every pair; NaN points compare False and are dropped.
+        d2 = np.einsum("nci,nci->nc", pts[:, None, :] - c[None], pts[:, None, :] - c[None])
+        keep = (d2 <= radius * radius).any(axis=1)
+    else:
+        ok = np.isfinite(pts).all(axis=1)
+        # (the tree's bound is strict: one ulp more keeps a point at exactly the radius)
+        bound = float(np.nextafter(radius, np.inf))
+        d, _ = cKDTree(c).query(np.where(ok[:, None], pts, 0.0), distance_upper_bound=bound)
+        keep = ok & (d <= radius)
+    return pts[keep]
