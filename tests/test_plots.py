@@ -9,9 +9,9 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 from test_report import analyzed_output
 
-from grasptrace import plots
 from grasptrace.repetition import RepetitionConfig, detect_repetition
-from grasptrace.report import Spectrogram, capsule_mesh, decimate_mesh, load_report_data
+from grasptrace.report import plots
+from grasptrace.report.data import Spectrogram, capsule_mesh, decimate_mesh, load_report_data
 
 
 @pytest.fixture(scope="module")

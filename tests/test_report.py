@@ -216,7 +216,7 @@ def test_rebuilding_replaces_the_old_figures(tmp_path):
 def test_without_plotly_the_report_keeps_static_figures(cyl, tmp_path, monkeypatch):
     out = copy_output(cyl, tmp_path / "out")
     # A fresh import of scene3d, with plotly not importable.
-    monkeypatch.delitem(sys.modules, "grasptrace.scene3d", raising=False)
+    monkeypatch.delitem(sys.modules, "grasptrace.report.scene3d", raising=False)
     monkeypatch.setitem(sys.modules, "plotly", None)
     page = write_report(out, quiet=True).read_text()
     assert "plotly is not installed" in page
@@ -280,7 +280,7 @@ def test_long_recording_display_spectrogram_is_decimated():
     shows the signal's frequency."""
     import numpy as np
 
-    from grasptrace.report import DISPLAY_MAX_FRAMES, _spectrogram
+    from grasptrace.report.data import DISPLAY_MAX_FRAMES, _spectrogram
 
     t = np.arange(0, 400, 0.01)  # 40,000 frames at 100 Hz
     assert t.size > DISPLAY_MAX_FRAMES

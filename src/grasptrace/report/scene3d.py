@@ -4,7 +4,7 @@ Each function returns a :class:`plotly.graph_objects.Figure`; :func:`figure_html
 a ``<div>`` with its script, without plotly.js itself: a report folder holds one shared copy,
 written from :func:`plotly_js`. Arrays are passed as float32/int32 numpy arrays so that plotly
 stores them as compact base64 typed arrays. Capsules are drawn as tube meshes
-(:func:`grasptrace.report.capsule_mesh`), the palm as a quad, the object as a mesh.
+(:func:`grasptrace.report.data.capsule_mesh`), the palm as a quad, the object as a mesh.
 
 Importing this module raises ImportError when plotly is not installed.
 """
@@ -17,7 +17,7 @@ import plotly.io as pio
 import plotly.offline
 from plotly.subplots import make_subplots
 
-from grasptrace.report import GraspScene, ObjectScene, Spectrogram, capsule_mesh
+from grasptrace.report.data import GraspScene, ObjectScene, Spectrogram, capsule_mesh
 
 __all__ = ["plotly_js", "figure_html", "grasp_figure", "object_figure", "spectrogram_figure"]
 

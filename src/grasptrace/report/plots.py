@@ -19,7 +19,7 @@ from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 
-from grasptrace.report import GraspScene, ObjectScene, Spectrogram, capsule_mesh
+from grasptrace.report.data import GraspScene, ObjectScene, Spectrogram, capsule_mesh
 
 __all__ = [
     "PHASE_COLORS",
