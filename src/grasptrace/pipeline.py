@@ -593,8 +593,9 @@ def analyze_to_folder(
         progress("writing outputs")
         write_outputs(analysis, tmp)
         progress("writing the report")
-        from grasptrace.report import write_report
+        from grasptrace.report import write_report, write_report_inputs
 
+        write_report_inputs(analysis, tmp)  # what a report from the folder alone needs
         write_report(tmp, analysis, quiet=quiet)
     out = pathlib.Path(output)
     return AnalyzeResult(out, analysis, human_summary(analysis, out))
