@@ -13,6 +13,7 @@ import pytest
 from grasptrace.cli import main
 from grasptrace.report import (
     ASSETS_DIR,
+    REPORT_INPUTS,
     ReportError,
     load_report_data,
     read_profiles,
@@ -159,6 +160,16 @@ def test_report_from_the_analysis_matches_the_folder_alone(cyl, tmp_path):
     np.testing.assert_allclose(a.area, b.area, rtol=1e-8, atol=1e-12)
     write_report(out, analysis, quiet=True)
     assert (out / ASSETS_DIR / "profiles.png").is_file()
+    # Without report_inputs.npz in the folder, the in-memory analysis gives the same scenes.
+    (out / REPORT_INPUTS).unlink()
+    c = load_report_data(out, analysis)
+    assert [g.subtask for g in c.grasps] == [g.subtask for g in b.grasps]
+    for gc, gb in zip(c.grasps, b.grasps, strict=True):
+        assert gc.time == gb.time
+        for name in ("a", "b", "palm", "pad", "lateral", "valid"):
+            want = getattr(gb.hand_before, name)
+            np.testing.assert_array_equal(getattr(gc.hand_before, name), want)
+        np.testing.assert_array_equal(gc.hand_before.radius, gb.hand_before.radius)
 
 
 def test_grasp_scene_geometry(cyl):
@@ -291,3 +302,171 @@ def test_long_recording_display_spectrogram_is_decimated():
     assert spec.times.size < t.size / 4
     k = np.argmax(spec.magnitude[:, spec.magnitude.shape[1] // 2])
     assert abs(spec.freqs[k] - 0.8) < 0.05
+
+
+def _no_reanalysis(monkeypatch):
+    """Make the hand track and the repetition analysis raise if anything calls them."""
+    import grasptrace.repetition
+    import grasptrace.track
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the report re-ran the analysis")
+
+    monkeypatch.setattr(grasptrace.track, "hand_track", refuse)
+    monkeypatch.setattr(grasptrace.repetition, "detect_repetition", refuse)
+
+
+def test_report_from_the_folder_reads_report_inputs_and_reruns_nothing(cyl, tmp_path, monkeypatch):
+    out = copy_output(cyl, tmp_path / "out")
+    task = json.loads((out / "task.json").read_text())
+    with np.load(out / REPORT_INPUTS) as z:
+        inputs = {k: z[k] for k in z.files}
+    # One entry per subtask: its grasp frame's time and the hand there (one frame, 15 bones).
+    assert inputs["subtask_index"].tolist() == [st["index"] for st in task["subtasks"]]
+    np.testing.assert_allclose(
+        inputs["grasp_frame_time"], [st["grasp_frame_time"] for st in task["subtasks"]], atol=1e-6
+    )
+    assert inputs["hand_a"].shape == (len(task["subtasks"]), 15, 3)
+    assert np.isfinite(inputs["hand_a"]).all()
+    _no_reanalysis(monkeypatch)
+    data = load_report_data(out)
+    assert data.grasps and data.objects
+    g = data.grasps[0]
+    j = inputs["subtask_index"].tolist().index(g.subtask)
+    np.testing.assert_array_equal(g.hand_before.a[0], inputs["hand_a"][j])
+    assert g.time == inputs["grasp_frame_time"][j]
+    page = write_report(out, quiet=True).read_text()
+    assert f'id="view-grasp-{g.subtask}"' in page
+    assert REPORT_INPUTS not in page  # no note about it
+
+
+def test_an_old_folder_without_report_inputs_still_gets_a_report(cyl, tmp_path, monkeypatch):
+    out = copy_output(cyl, tmp_path / "out")
+    (out / REPORT_INPUTS).unlink()
+    import grasptrace.track
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the report re-ran the hand track")
+
+    monkeypatch.setattr(grasptrace.track, "hand_track", refuse)
+    page = write_report(out, quiet=True).read_text()
+    assert f"{REPORT_INPUTS} was not found" in page and "no grasp views" in page
+    assert "Traceback" not in page
+    files = {p.name for p in (out / ASSETS_DIR).iterdir()}
+    assert "profiles.png" in files and not [f for f in files if f.startswith("grasp_")]
+    assert "object_0.png" in files  # the object views need only task.json and the recording
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"not a zip file", None],
+    ids=["corrupt", "wrong-format"],
+)
+def test_unusable_report_inputs_give_a_note(cyl, tmp_path, content):
+    out = copy_output(cyl, tmp_path / "out")
+    path = out / REPORT_INPUTS
+    if content is None:
+        np.savez(path, format=np.array("something-else/9"), notes=np.array([], dtype=str))
+    else:
+        path.write_bytes(content)
+    data = load_report_data(out)
+    assert not data.grasps and data.objects
+    assert any(n.startswith(REPORT_INPUTS) and "no grasp views" in n for n in data.notes)
+
+
+def _fail_import(monkeypatch, name):
+    """Make importing the report's scene3d fail as if ``name`` could not be imported."""
+    import grasptrace.report.html as report_html
+
+    def import_module(module, *args):
+        raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+    monkeypatch.setattr(report_html.importlib, "import_module", import_module)
+    return report_html
+
+
+@pytest.mark.parametrize("name", ["plotly", "plotly.graph_objects"])
+def test_a_missing_plotly_means_no_interactive_views(monkeypatch, name):
+    assert _fail_import(monkeypatch, name)._import_scene3d() is None
+
+
+@pytest.mark.parametrize("name", ["narwhals", "grasptrace.report.data", "plotlyx"])
+def test_a_broken_import_is_not_reported_as_plotly_missing(monkeypatch, tmp_path, name):
+    report_html = _fail_import(monkeypatch, name)
+    with pytest.raises(ModuleNotFoundError, match=name):
+        report_html._import_scene3d()
+    out = sinusoid_folder(tmp_path / "sine")  # a spectrogram view is tried
+    with pytest.raises(ModuleNotFoundError, match=name):
+        write_report(out, quiet=True)
+
+
+def test_plots_and_scene3d_import_only_report_data():
+    """No import cycle: the drawing modules take their types from report.data, never from the
+    package or from html (which imports them)."""
+    import ast
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "src" / "grasptrace" / "report"
+    for name in ("plots.py", "scene3d.py", "data.py"):
+        tree = ast.parse((root / name).read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                "grasptrace.report"
+            ):
+                assert node.module == "grasptrace.report.data" and name != "data.py", (
+                    name,
+                    node.module,
+                )
+            if isinstance(node, ast.Import):
+                assert not any(a.name.startswith("grasptrace.report") for a in node.names)
+
+
+def test_importing_the_report_package_imports_no_plotting_library():
+    import subprocess
+
+    code = (
+        "import sys, grasptrace.report; "
+        "print(sorted(m for m in ('matplotlib', 'plotly', 'grasptrace.report.plots', "
+        "'grasptrace.report.scene3d', 'grasptrace.track') if m in sys.modules))"
+    )
+    src = pathlib.Path(__file__).resolve().parents[1] / "src"
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(src), "PATH": ""},
+        check=True,
+    )
+    assert res.stdout.strip() == "[]"
+
+
+def test_the_spectrogram_is_read_from_report_inputs(tmp_path, monkeypatch):
+    """The display spectrogram, the peaks and the intervals come from report_inputs.npz, as
+    the analysis found them (here a stand-in analysis of the sinusoid folder's profiles)."""
+    from types import SimpleNamespace
+
+    from grasptrace.repetition import RepetitionConfig, detect_repetition
+    from grasptrace.report import write_report_inputs
+
+    out = sinusoid_folder(tmp_path / "sine")
+    t, area, *_ = read_profiles(out / "profiles.csv")
+    cfg = RepetitionConfig(window_s=4.0)
+    rep = detect_repetition(t, area, [(6.0, 24.0)], cfg)
+    analysis = SimpleNamespace(
+        profiles=SimpleNamespace(t=t, area=area),
+        config=SimpleNamespace(repetition=cfg),
+        repetition=rep,
+        subtasks=(),
+        track=SimpleNamespace(t=t),
+    )
+    write_report_inputs(analysis, out)
+    _no_reanalysis(monkeypatch)
+    spec = load_report_data(out).spectrogram
+    assert spec is not None and spec.window_s == 4.0
+    assert spec.intervals == tuple(
+        (iv.start, iv.end, iv.frequency_hz, iv.cycles) for iv in rep.intervals
+    )
+    assert len(spec.intervals) == 1 and abs(spec.intervals[0][2] - 0.8) < 0.05
+    np.testing.assert_array_equal(spec.peak_freqs, rep.peak_freqs)
+    assert spec.magnitude.shape == (spec.freqs.size, spec.times.size) == (spec.freqs.size, t.size)
+    page = write_report(out, quiet=True).read_text()
+    assert (out / ASSETS_DIR / "spectrogram.png").is_file() and REPORT_INPUTS not in page
