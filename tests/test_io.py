@@ -321,3 +321,24 @@ def test_streams_not_overlapping(tmp_path):
     write_csv(root / "glove.csv", ["t", *GLOVE18_COLUMNS], rows)
     with pytest.raises(RecordingError, match="do not overlap in time"):
         load_recording(root)
+
+
+def test_load_scene_reads_the_scene_without_the_hand_streams(tmp_path):
+    from grasptrace.io import load_scene
+
+    root = make_bundle(tmp_path / "b")
+    rec = load_recording(root)
+    (root / "glove.csv").write_text("not,a,glove\n")  # never parsed by load_scene
+    (root / "tracker.csv").unlink()
+    scene = load_scene(root)
+    assert [r.role for r in scene.range_images] == [r.role for r in rec.range_images]
+    np.testing.assert_array_equal(scene.range_image("before").points_W,
+                                  rec.range_image("before").points_W)  # fmt: skip
+    assert scene.range_image("nowhere") is None
+    assert [o.name for o in scene.objects] == ["box"]
+    np.testing.assert_array_equal(scene.objects[0].mesh.vertices, rec.objects[0].mesh.vertices)
+    with pytest.raises(RecordingError):
+        load_recording(root)
+    (root / "recording.toml").write_text(TOML.replace("grasptrace-recording/1", "other/2"))
+    with pytest.raises(RecordingError, match="format"):
+        load_scene(root)

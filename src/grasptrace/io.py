@@ -33,7 +33,9 @@ __all__ = [
     "RangeImage",
     "ObjectInfo",
     "Recording",
+    "RecordingScene",
     "load_recording",
+    "load_scene",
     "read_metadata",
 ]
 
@@ -847,6 +849,40 @@ def load_recording(
             f" {gap.end:.3f} s: not bridged, its frames are marked invalid"
         )
 
+    range_images, objects = _read_scene(root, meta, m, warnings, load_range=load_range)
+
+    truth = None
+    truth_path = root / "truth.json"
+    if truth_path.is_file():
+        try:
+            truth = json.loads(truth_path.read_text(), parse_constant=_refuse_constant)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            warnings.append(f"truth.json could not be read and is ignored: {_one_line(exc)}")
+
+    return Recording(
+        path=root,
+        meta=meta,
+        model=model,
+        description=description,
+        t=t,
+        rate_hz=float(rate_hz),
+        glove_rad=glove_rad,
+        T_W_Rs=T_W_Rs,
+        T_W_Hs=T_W_Hs,
+        keypoints_W=keypoints_W,
+        frame_valid=frame_valid,
+        streams=tuple(streams),
+        gaps=tuple(gaps),
+        range_images=tuple(range_images),
+        objects=tuple(objects),
+        truth=truth,
+        warnings=tuple(warnings),
+    )
+
+
+def _read_scene(root: pathlib.Path, meta: dict, m: _Meta, warnings: list[str], *,
+                load_range: bool) -> tuple[list[RangeImage], list[ObjectInfo]]:  # fmt: skip
+    """The range images (read when ``load_range``) and object models a bundle lists."""
     range_images: list[RangeImage] = []
     if "range" in meta:
         roles_seen = set()
@@ -902,30 +938,48 @@ def load_recording(
                 track_t, track_T = _read_track(tpath, trel)
             objects.append(ObjectInfo(name, orel, mesh, track_t, track_T))
 
-    truth = None
-    truth_path = root / "truth.json"
-    if truth_path.is_file():
-        try:
-            truth = json.loads(truth_path.read_text(), parse_constant=_refuse_constant)
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
-            warnings.append(f"truth.json could not be read and is ignored: {_one_line(exc)}")
+    return range_images, objects
 
-    return Recording(
-        path=root,
-        meta=meta,
-        model=model,
-        description=description,
-        t=t,
-        rate_hz=float(rate_hz),
-        glove_rad=glove_rad,
-        T_W_Rs=T_W_Rs,
-        T_W_Hs=T_W_Hs,
-        keypoints_W=keypoints_W,
-        frame_valid=frame_valid,
-        streams=tuple(streams),
-        gaps=tuple(gaps),
-        range_images=tuple(range_images),
-        objects=tuple(objects),
-        truth=truth,
-        warnings=tuple(warnings),
-    )
+
+@dataclass(frozen=True)
+class RecordingScene:
+    """A recording's range images and object models, read without its hand streams.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+    range_images : tuple of RangeImage
+    objects : tuple of ObjectInfo
+    warnings : tuple of str
+    """
+
+    path: pathlib.Path
+    range_images: tuple[RangeImage, ...]
+    objects: tuple[ObjectInfo, ...]
+    warnings: tuple[str, ...]
+
+    def range_image(self, role: str) -> RangeImage | None:
+        """The range image of a role ("before" or "after"), or None."""
+        return next((r for r in self.range_images if r.role == role), None)
+
+
+def load_scene(path: pathlib.Path | str) -> RecordingScene:
+    """Read only the range images and object models of a recording bundle.
+
+    For readers that need the scene but not the hand (the report of an analysed folder): the
+    hand streams, often most of a long recording's bytes, are not parsed.
+
+    Raises
+    ------
+    RecordingError
+        For a malformed recording.toml or a malformed, missing range image or mesh.
+    """
+    root = pathlib.Path(path)
+    meta = read_metadata(root)
+    m = _Meta("recording.toml")
+    fmt = m.get(meta, "format", "", (str,))
+    if fmt != FORMAT:
+        raise m.err("format", f"expected {FORMAT!r}, found {fmt!r}")
+    warnings: list[str] = []
+    range_images, objects = _read_scene(root, meta, m, warnings, load_range=True)
+    return RecordingScene(root, tuple(range_images), tuple(objects), tuple(warnings))
