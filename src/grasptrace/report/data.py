@@ -3,7 +3,8 @@
 :func:`load_report_data` reads ``task.json``, ``profiles.csv`` and ``report_inputs.npz`` (what
 the analysis kept for the report: the hand segments at each grasp frame, the repetition peaks
 and intervals, the display spectrogram; written by :func:`write_report_inputs`), and reads the
-recording task.json names only for the object meshes and the range images. Nothing here
+recording task.json names only for the object meshes and the range images
+(:func:`grasptrace.io.load_scene`: the hand streams are not parsed). Nothing here
 re-runs the analysis: a folder without ``report_inputs.npz`` (written before it existed) gets a
 report without the grasp views, with a note saying so.
 
@@ -127,8 +128,9 @@ class Spectrogram:
     Attributes
     ----------
     times : (m,) float
-        Window centres, s (every frame of the recording; the magnitude at a frame does not
-        depend on which phase it is analysed in).
+        Window centres, s (every frame of the recording, or of its block means on long ones,
+        at most DISPLAY_MAX_COLUMNS of them; the magnitude at a frame does not depend on
+        which phase it is analysed in).
     freqs : (k,) float
         Hz.
     magnitude : (k, m) float
@@ -674,10 +676,10 @@ def load_report_data(out_dir: str | pathlib.Path, analysis=None) -> ReportData:
                 " no grasp or object views"
             )
         else:
-            from grasptrace.io import load_recording
+            from grasptrace.io import load_scene
 
             try:
-                recording = load_recording(path)  # for the meshes and range images
+                recording = load_scene(path)  # the meshes and range images, not the hand
             except GrasptraceError as exc:
                 notes.append(f"the recording {path} could not be read ({exc}): no 3D views")
                 recording = None
