@@ -470,3 +470,37 @@ def test_the_spectrogram_is_read_from_report_inputs(tmp_path, monkeypatch):
     assert spec.magnitude.shape == (spec.freqs.size, spec.times.size) == (spec.freqs.size, t.size)
     page = write_report(out, quiet=True).read_text()
     assert (out / ASSETS_DIR / "spectrogram.png").is_file() and REPORT_INPUTS not in page
+
+
+def test_read_profiles_fast_reader_matches_the_row_by_row_reader(tmp_path):
+    from grasptrace.report.data import _profiles_by_row
+
+    rng = np.random.default_rng(5)
+    n = 500
+    t = np.cumsum(rng.uniform(0.005, 0.02, n))
+    cols = rng.normal(0.0, 1.0, (n, 3))
+    phases = rng.choice(["pregrasp", "manipulation", "depart", ""], n)
+    lines = ["t,area_m2,speed_m_s,sweep_rate_m3_s,phase"]
+    for i in range(n):
+        cells = [f"{t[i]:.6f}"] + [f"{v:.9g}" for v in cols[i]]
+        if i % 7 == 0:
+            cells[2] = ""  # a missing speed
+        if i % 11 == 0:
+            cells[3] = ""
+        lines.append(",".join(cells + [str(phases[i])]))
+        if i % 97 == 0:
+            lines.append("")  # blank lines are skipped
+    p = tmp_path / "profiles.csv"
+    p.write_text("\n".join(lines) + "\n")
+    got_t, got_area, got_speed, got_sweep, got_phase = read_profiles(p)
+    values, phase = _profiles_by_row(p, p.read_text().splitlines())
+    np.testing.assert_array_equal(got_t, values[:, 0])
+    np.testing.assert_array_equal(got_area, values[:, 1])
+    np.testing.assert_array_equal(got_speed, values[:, 2])
+    np.testing.assert_array_equal(got_sweep, values[:, 3])
+    assert got_phase.tolist() == phase.tolist() == phases.tolist()
+    assert np.isnan(got_speed[::7]).all() and np.isfinite(got_speed[1::7]).all()
+    # A blank (not empty) field is an error for both, named by its line.
+    p.write_text("\n".join([lines[0], "0.1,1,1,1,a", "", "0.5, ,1,1,a", "0.6,1,1,1,a"]))
+    with pytest.raises(ReportError, match="line 4: 'area_m2': expected a number, found ' '"):
+        read_profiles(p)

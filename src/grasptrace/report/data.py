@@ -19,6 +19,7 @@ imports the report package for every command).
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import pathlib
@@ -232,11 +233,44 @@ def read_profiles(path: pathlib.Path) -> tuple[np.ndarray, ...]:
         raise ReportError(f"{path}: cannot read: {exc.strerror}") from None
     if not lines or tuple(lines[0].strip().split(",")) != PROFILE_COLUMNS:
         raise ReportError(f"{path}: line 1: expected the header {','.join(PROFILE_COLUMNS)}")
-    rows = [ln.split(",") for ln in lines[1:] if ln.strip()]
+    parsed = _profiles_fast(lines[1:])
+    values, phase = parsed if parsed is not None else _profiles_by_row(path, lines)
+    t, area, speed, sweep = values.T
+    if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
+        raise ReportError(f"{path}: 't' must be finite and increasing")
+    speed = None if np.isnan(speed).all() else speed
+    sweep = None if np.isnan(sweep).all() else sweep
+    return t, area, speed, sweep, phase
+
+
+def _profiles_fast(body: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rows' numbers (n, 4) and phases (n,) by numpy's C reader, or None when a row is not
+    plain (then :func:`_profiles_by_row` finds and names it). A two-hour profiles.csv has
+    ~900,000 rows: row by row in Python took 11 s and 800 MB."""
+    from grasptrace.csvio import _fill_empty  # the recording tables' own: "" becomes nan
+
+    rows = [ln for ln in body if ln.strip()]
+    text = "\n".join(rows)
+    if len(rows) < 2 or text.count(",") != (len(PROFILE_COLUMNS) - 1) * len(rows):
+        return None
+    try:
+        values = np.loadtxt(io.BytesIO(_fill_empty(text.encode())), delimiter=",",
+                            usecols=(0, 1, 2, 3), dtype=float, ndmin=2, comments=None)  # fmt: skip
+    except ValueError:
+        return None
+    phase = np.array([ln[ln.rfind(",") + 1 :] for ln in rows])
+    return (values, phase) if len(values) == len(rows) else None
+
+
+def _profiles_by_row(path: pathlib.Path, lines: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The rows' numbers (n, 4) and phases (n,), row by row; raises ReportError naming the
+    first malformed row."""
+    numbers = [k + 1 for k, ln in enumerate(lines) if k and ln.strip()]  # 1-based, blanks skipped
+    rows = [lines[k - 1].split(",") for k in numbers]
     bad = [i for i, r in enumerate(rows) if len(r) != len(PROFILE_COLUMNS)]
     if bad:
         raise ReportError(
-            f"{path}: line {bad[0] + 2}: expected {len(PROFILE_COLUMNS)} fields,"
+            f"{path}: line {numbers[bad[0]]}: expected {len(PROFILE_COLUMNS)} fields,"
             f" found {len(rows[bad[0]])}"
         )
     if len(rows) < 2:
@@ -249,15 +283,10 @@ def read_profiles(path: pathlib.Path) -> tuple[np.ndarray, ...]:
         col = next(j for j in range(4) if not _all_float(numeric[:, j]))
         row = next(i for i in range(len(rows)) if not _all_float(numeric[i : i + 1, col]))
         raise ReportError(
-            f"{path}: line {row + 2}: '{PROFILE_COLUMNS[col]}': expected a number,"
+            f"{path}: line {numbers[row]}: '{PROFILE_COLUMNS[col]}': expected a number,"
             f" found {rows[row][col]!r}"
         ) from None
-    t, area, speed, sweep = values.T
-    if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
-        raise ReportError(f"{path}: 't' must be finite and increasing")
-    speed = None if np.isnan(speed).all() else speed
-    sweep = None if np.isnan(sweep).all() else sweep
-    return t, area, speed, sweep, cells[:, 4].astype(str)
+    return values, cells[:, 4].astype(str)
 
 
 def _all_float(a: np.ndarray) -> bool:
