@@ -255,8 +255,10 @@ def main() -> int:
     rviews = sorted(p.name for p in (out / "report_files").glob("grasp_*.png"))
     print(f"report from the folder: {rwall:.1f} s wall, {rcpu:.1f} s CPU, peak RSS"
           f" {rpeak:.0f} MB; grasp views {len(rviews)}")  # fmt: skip
-    ok = peak_mb < 2048 and rpeak < 2048 and wall < 60
-    print(f"targets (peak < 2048 MB, analyze wall < 60 s): {'met' if ok else 'NOT met'}")
+    mem_ok = peak_mb < 2048 and rpeak < 2048
+    print(f"target peak RSS < 2048 MB (analyze and report): {'met' if mem_ok else 'NOT met'};"
+          f" target analyze wall < 60 s: {'met' if wall < 60 else 'NOT met'}"
+          f" (wall time depends on the machine's load: CPU {cpu:.1f} s)")  # fmt: skip
     if args.scene != "none" and not views:
         print("the report drew no grasp view: the per-frame hand segments were not exercised")
         return 1
