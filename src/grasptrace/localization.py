@@ -267,9 +267,7 @@ def stack_under(
     return top, high - plane.normal * float(plane.heights(high[None])[0])
 
 
-def table_scene(
-    recording: Recording, n_subtasks: int, *, config: LocalizationConfig
-) -> TableScene:
+def table_scene(recording: Recording, n_subtasks: int, *, config: LocalizationConfig) -> TableScene:
     """The models' oriented points, the table plane and the before/after difference regions.
 
     Parameters

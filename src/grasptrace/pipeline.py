@@ -219,7 +219,7 @@ def analyze_to_folder(
     The folder is built beside ``output`` and renamed into place when complete; an existing
     one is replaced only with ``force``. The recording is only read.
     """
-    from grasptrace.report import write_report
+    from grasptrace.report import write_report, write_report_inputs
     from grasptrace.task import human_summary, write_outputs
 
     progress = Progress(quiet)
@@ -234,6 +234,7 @@ def analyze_to_folder(
         progress("writing outputs")
         write_outputs(analysis, tmp)
         progress("writing the report")
+        write_report_inputs(analysis, tmp)  # what a report from the folder alone needs
         write_report(tmp, analysis, quiet=quiet)
     out = pathlib.Path(output)
     return AnalyzeResult(out, analysis, human_summary(analysis, out))
