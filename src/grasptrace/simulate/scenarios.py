@@ -67,6 +67,20 @@ class SimulationConfig:
     camera_distance_m: Range = (0.9, 1.1)
     camera_elevation_deg: Range = (55.0, 70.0)
     screw_hz: Range = (0.5, 1.0)  # twist strokes per second of the screw task
+    # Screw task variations (issue 19); the defaults reproduce the earlier screw tasks.
+    # Number of twist strokes, drawn inclusive. 1-2 strokes is a turn, not repetitive motion
+    # (the paper's three peaks): its truth has no repetitive interval.
+    screw_cycles: tuple[int, int] = (6, 9)
+    # Still hold between closing on the cap and the first stroke, s (people often start
+    # turning at once, sometimes settle the grip first).
+    screw_lead_s: Range = 0.0
+    # Chance, after each stroke but the last, of a regrip pause with the fingers open above
+    # the cap (a person re-places the fingers), and its duration, s.
+    screw_pause_probability: float = 0.0
+    screw_pause_s: Range = (0.3, 1.0)
+    # Relative s.d. of the stroke period from stroke to stroke (a person's pace is not a
+    # metronome's: cycle-to-cycle variability of rhythmic hand movements is several percent).
+    screw_period_jitter: float = 0.0
     speed: float = 1.0  # > 1 makes every movement faster (shorter recordings)
     tremor: float = 1.0  # scale of the physiological tremor and sway
     # Grasps must keep their leaf when the contact tolerance moves by this much either way (m):
@@ -497,12 +511,26 @@ def _paper_screw(rng, cfg) -> _Build:
         close_lag=rng.uniform(0.2, 0.3) / cfg.speed,
     )
     freq = _draw(cfg.screw_hz, rng) * cfg.speed
-    n_cycles = int(rng.integers(6, 10))
+    lo_c, hi_c = cfg.screw_cycles
+    n_cycles = int(rng.integers(lo_c, hi_c + 1))
     period = 1.0 / freq
     dt = 1.0 / cfg.fine_rate_hz
-    t_rel = np.arange(1, int(round((n_cycles - 1 + 0.5) * period / dt)) + 1) * dt
-    cyc = np.floor(t_rel / period).astype(int)
-    phi = t_rel / period - cyc
+    lead = _draw(cfg.screw_lead_s, rng) / cfg.speed
+    if lead > 0.0:
+        ch.hold(lead, still=True)
+    t_start = ch.time
+    periods, pauses = _screw_timing(rng, cfg, n_cycles, period)
+    # The last stroke ends the manipulation (no return): half a period.
+    starts = np.concatenate(([0.0], np.cumsum(periods + pauses)[:-1]))
+    total = starts[-1] + 0.5 * periods[-1]
+    t_rel = np.arange(1, int(round(total / dt)) + 1) * dt
+    cyc = np.clip(np.searchsorted(starts, t_rel, side="right") - 1, 0, n_cycles - 1)
+    local = t_rel - starts[cyc]
+    p_c, q_c = periods[cyc], pauses[cyc]
+    # The pause is spent at phase 0.88: stroke returned, fingers open, before re-closing.
+    b = 0.88 * p_c
+    phi = np.where(local < b, local / p_c, np.where(local < b + q_c, 0.88, (local - q_c) / p_c))
+    phi = np.minimum(phi, 1.0 - 1e-12)
     th_grid = thetas
 
     def glove_at(theta, open_w):
@@ -532,15 +560,38 @@ def _paper_screw(rng, cfg) -> _Build:
     motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
     total = float(abs(turned[-1]))
     rep = {
-        "start_time": t_grasp,
+        "start_time": t_start,
         "end_time": t_release,
-        "frequency_hz": freq,
+        # the stroke rate while turning (pauses excluded): 1 / mean stroke period
+        "frequency_hz": float(1.0 / np.mean(periods)),
         "cycles": n_cycles,
         "turned_deg": float(np.degrees(total)),
+        "pauses_s": [float(q) for q in pauses[pauses > 0]],
     }
+    if n_cycles < 3:
+        rep = None  # a turn of one or two strokes: fewer than the paper's three peaks
     sub = _Subtask("cap", leaf, t_grasp, t_release, cap_obj.T_W_O.copy(), first, "distal", rep)
     desc = f"turn the cap of the jar with the fingertips, {n_cycles} strokes"
     return _Build(desc, scene, motion, [sub], model)
+
+
+def _screw_timing(rng, cfg, n_cycles: int, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-stroke periods and the regrip pause after each stroke, s (both (n_cycles,)).
+
+    Draws from ``rng`` only for the variations that are switched on, so that the default
+    screw tasks of a seed stay what they were.
+    """
+    periods = np.full(n_cycles, period)
+    if cfg.screw_period_jitter > 0.0:
+        periods = period * np.clip(
+            1.0 + cfg.screw_period_jitter * rng.standard_normal(n_cycles), 0.7, 1.3
+        )
+    pauses = np.zeros(n_cycles)
+    if cfg.screw_pause_probability > 0.0 and n_cycles > 1:
+        hit = rng.random(n_cycles - 1) < cfg.screw_pause_probability
+        dur = np.array([_draw(cfg.screw_pause_s, rng) for _ in range(n_cycles - 1)])
+        pauses[:-1] = np.where(hit, dur / cfg.speed, 0.0)
+    return periods, pauses
 
 
 def _ntask(rng, cfg) -> _Build:
