@@ -30,10 +30,19 @@ Python loop at hop 1, the signal is stacked as ``batch`` shifted copies and tran
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import ShortTimeFFT, butter, get_window, hilbert, sosfiltfilt
+from scipy.signal import (
+    ShortTimeFFT,
+    butter,
+    fftconvolve,
+    find_peaks,
+    get_window,
+    hilbert,
+    sosfiltfilt,
+)
 
 from grasptrace.errors import GrasptraceError
 from grasptrace.profiles import check_uniform_timeline
@@ -97,6 +106,26 @@ class RepetitionConfig:
         [ours] ends are where the envelope crosses this fraction of its median in the interval.
     batch : int
         Number of shifted copies transformed together (speed only; the result is the same).
+    method : str
+        [ours] ``"cycles"`` (default): the spectrogram with a window in cycles in short phases,
+        confirmed by the autocorrelation, cycles counted on the signal (module docstring);
+        ``"paper"``: the paper's spectrogram rule alone (with the adaptations above and the
+        phase-long window down to ``min_window_s``).
+    window_cycles : float
+        [ours] "cycles": in a phase shorter than ``window_s`` the window holds this many
+        cycles of the phase's spectral peak (the paper's P_min: the window sees the cycles the
+        rule asks for).
+    acf_min : float
+        [ours] "cycles": least normalized autocorrelation at the period.
+    agreement : float
+        [ours] "cycles": the autocorrelation's frequency must lie within this fraction of the
+        spectrogram's, or within half the window's frequency resolution if that is wider.
+    extreme_fraction : float
+        [ours] "cycles": a peak or trough of the smoothed area counts as a cycle when its
+        prominence is at least this fraction of the interval's 5–95 % range.
+    pause_factor : float
+        [ours] "cycles": spacings of the extremes longer than this times their median are
+        pauses (a regrip between twists) and are left out of the period.
     """
 
     window_s: float = 9.5
@@ -115,6 +144,16 @@ class RepetitionConfig:
     band_relative_halfwidth: float = 0.5
     envelope_fraction: float = 0.5
     batch: int = 128
+    method: str = "cycles"
+    window_cycles: float = 3.0
+    acf_min: float = 0.3
+    agreement: float = 0.15
+    extreme_fraction: float = 0.35
+    pause_factor: float = 1.3
+    fit_min: float = 0.5
+    edge_margin_s: float = 0.3
+    max_pause_s: float = 1.0
+    frequency_step: float = 0.03
 
     def __post_init__(self) -> None:
         if not self.window_s > 0.0:
@@ -133,6 +172,19 @@ class RepetitionConfig:
                 "RepetitionConfig.zero_padding and batch must be >= 1 and ignore_low_bins >= 0, "
                 f"found {self.zero_padding}, {self.batch}, {self.ignore_low_bins}"
             )
+        if self.method not in ("cycles", "paper"):
+            raise RepetitionError(
+                f"RepetitionConfig.method must be 'cycles' or 'paper', found {self.method!r}"
+            )
+        if not self.window_cycles >= 1.0 or not 0.0 < self.extreme_fraction < 1.0:
+            raise RepetitionError(
+                "RepetitionConfig.window_cycles must be >= 1 and extreme_fraction in (0, 1), "
+                f"found {self.window_cycles}, {self.extreme_fraction}"
+            )
+        if not self.agreement > 0.0 or not self.pause_factor > 1.0 or not self.acf_min < 1.0:
+            raise RepetitionError(
+                "RepetitionConfig.agreement must be > 0, pause_factor > 1 and acf_min < 1"
+            )
         if not 0.0 < self.band_relative_halfwidth < 1.0 or not 0.0 < self.envelope_fraction < 1.0:
             raise RepetitionError(
                 "RepetitionConfig.band_relative_halfwidth and envelope_fraction must be in (0, 1)"
@@ -148,11 +200,22 @@ class RepetitiveInterval:
     start, end : float
         s.
     frequency_hz : float
-        Dominant frequency (median of the counting peaks), Hz.
+        "paper": dominant frequency (median of the counting peaks), Hz. "cycles": 1 / the mean
+        spacing of the signal's peaks and troughs, pauses left out (the autocorrelation's
+        frequency when there are too few), Hz.
     cycles : float
-        frequency_hz × (end − start).
+        "paper": frequency_hz × (end − start). "cycles": the number of cycles counted on the
+        signal (peaks or troughs of the smoothed area, whichever are more).
     phase_index : int
         Index of the manipulation interval it lies in.
+    evidence : str
+        What found it: the spectrogram and its window, and (for "cycles") the autocorrelation
+        that agreed (of the area and/or the wrist roll, with r and its frequency).
+    window_s : float
+        Spectrogram window, s (its frequency resolution is 1 / window_s).
+    autocorrelation : float or None
+        "cycles": normalized autocorrelation at the period (the best agreeing signal); None for
+        "paper".
     """
 
     start: float
@@ -160,6 +223,9 @@ class RepetitiveInterval:
     frequency_hz: float
     cycles: float
     phase_index: int
+    evidence: str = "spectrogram"
+    window_s: float = 9.5
+    autocorrelation: float | None = None
 
 
 @dataclass(frozen=True)
@@ -234,11 +300,36 @@ def _runs(mask: np.ndarray) -> np.ndarray:
     return np.stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1], axis=1)
 
 
+def _check_inputs(t, area, roll):
+    t = np.asarray(t, dtype=float)
+    try:
+        dt = check_uniform_timeline(t)
+    except GrasptraceError as exc:
+        raise RepetitionError(str(exc)) from exc
+    n = t.size
+    arrays = []
+    for name, v in (("area", area), ("roll", roll)):
+        if v is None:
+            arrays.append(None)
+            continue
+        x = np.asarray(v, dtype=float)
+        if x.shape != (n,):
+            raise RepetitionError(f"{name} must have shape ({n},), found {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise RepetitionError(
+                f"{name} must be finite, found {int(np.sum(~np.isfinite(x)))} non-finite"
+            )
+        arrays.append(x)
+    return t, dt, arrays[0], arrays[1]
+
+
 def detect_repetition(
     t: np.ndarray,
     area: np.ndarray,
     manipulation_intervals,
     config: RepetitionConfig = RepetitionConfig(),
+    *,
+    roll: np.ndarray | None = None,
 ) -> Repetition:
     """Find repetitive motion (e.g. screwing) in the manipulation phases.
 
@@ -251,30 +342,25 @@ def detect_repetition(
     manipulation_intervals : sequence of (t0, t1)
         Manipulation phases, s (e.g. ``[s.manipulation for s in segmentation.subtasks]``).
     config : RepetitionConfig
+        ``method="paper"``: the paper's spectrogram rule alone; ``"cycles"`` (default): see
+        the module docstring.
+    roll : (n,) float, optional
+        Wrist roll angle, rad (finite; unwrapped). With ``method="cycles"`` its
+        autocorrelation is a further independent periodicity estimate: an interval is
+        reported when the area's or the roll's autocorrelation agrees with the spectrogram.
 
     Returns
     -------
     Repetition
-        Phases shorter than one window are skipped with a warning.
+        Phases too short to analyse are skipped with a warning.
 
     Raises
     ------
     RepetitionError
         On wrong shapes, non-finite values or a non-uniform timeline.
     """
-    t = np.asarray(t, dtype=float)
-    try:
-        dt = check_uniform_timeline(t)
-    except GrasptraceError as exc:
-        raise RepetitionError(str(exc)) from exc
+    t, dt, x, roll = _check_inputs(t, area, roll)
     n = t.size
-    x = np.asarray(area, dtype=float)
-    if x.shape != (n,):
-        raise RepetitionError(f"area must have shape ({n},), found {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise RepetitionError(
-            f"area must be finite, found {int(np.sum(~np.isfinite(x)))} non-finite"
-        )
     cfg = config
     fs = 1.0 / dt
     n_win = int(round(cfg.window_s * fs))
@@ -315,32 +401,12 @@ def detect_repetition(
     xp = np.pad(x, pad, mode="reflect")
     # scale_to="magnitude" scales by 1/sum(win): a sinusoid of amplitude a peaks at a/2.
     scale = 2.0
+    df = freqs_all[1] - freqs_all[0]
 
-    times, mags, p_t, p_f, p_m = [], [], [], [], []
-    intervals: list[RepetitiveInterval] = []
-    for ph, (a0, a1) in enumerate(manipulation_intervals):
-        i0 = int(np.searchsorted(t, float(a0), side="left"))
-        i1 = int(np.searchsorted(t, float(a1), side="right"))
-        duration = float(a1) - float(a0)
-        # [ours] A phase shorter than the window is analysed with a window as long as the
-        # phase (odd length), down to min_window_s; the frequency grid stays the same.
-        n_w = min(n_win, (i1 - i0) - (1 - (i1 - i0) % 2))
-        if n_w < max(n_min, 5):
-            warnings.append(
-                f"manipulation phase {ph} ({float(a0):.2f}–{float(a1):.2f} s) is shorter than "
-                f"the shortest spectrogram window ({cfg.min_window_s} s): not analysed for "
-                "repetition"
-            )
-            continue
-        if n_w < n_win:
-            warnings.append(
-                f"manipulation phase {ph} ({float(a0):.2f}–{float(a1):.2f} s) is shorter than the "
-                f"{cfg.window_s} s spectrogram window: analysed with a {n_w * dt:.2f} s window"
-            )
+    def counting(i0: int, i1: int, n_w: int, duration: float):
+        """Spectrogram of frames i0..i1-1 with an n_w window and the paper's counting rule."""
         sft, detr, k_band, _ = setup(n_w)
         mag = scale * _spectrogram(xp, pad, i0, i1, sft, cfg, n_keep, detr)  # (k, L)
-        times.append(t[i0:i1])
-        mags.append(mag)
         mb = mag[k_band]
         if cfg.require_local_max:
             lo = mag[k_band - 1]
@@ -353,42 +419,95 @@ def detect_repetition(
         cols = np.arange(mb.shape[1])
         peak = cand[j, cols]
         mean = mb.mean(axis=0)
-        k = k_band[j]
-        # Parabolic interpolation of the log magnitude around the peak bin.
-        km = np.clip(k, 1, n_keep - 2)
-        y0 = np.log(np.maximum(mag[km - 1, cols], 1e-300))
-        y1 = np.log(np.maximum(mag[km, cols], 1e-300))
-        y2 = np.log(np.maximum(mag[km + 1, cols], 1e-300))
-        den = y0 - 2.0 * y1 + y2
-        delta = np.where(den < 0.0, 0.5 * (y0 - y2) / np.where(den < 0.0, den, -1.0), 0.0)
-        f_peak = (km + np.clip(delta, -0.5, 0.5)) * (freqs_all[1] - freqs_all[0])
+        f_peak = _interpolated_peak(mag, k_band[j], cols, n_keep) * df
         f_min = cfg.p_min / duration
         counts = np.isfinite(peak) & (peak > cfg.peak_to_mean_ratio * mean) & (f_peak >= f_min)
-        p_t.append(t[i0:i1][counts])
-        p_f.append(f_peak[counts])
-        p_m.append(peak[counts])
+        return mag, counts, f_peak, peak
+
+    def runs_of(counts: np.ndarray, n_w: int) -> np.ndarray:
         runs = _runs(counts)
         if not runs.size:
-            continue
+            return runs
         gap = cfg.merge_gap_windows * n_w
         keep = np.concatenate(([True], (runs[1:, 0] - runs[:-1, 1] - 1) >= gap))
         ends = np.maximum.reduceat(runs[:, 1], np.flatnonzero(keep))
         runs = np.stack([runs[keep, 0], ends], axis=1)
-        runs = runs[(runs[:, 1] - runs[:, 0] + 1) >= cfg.min_interval_windows * n_w]
-        for r0, r1 in runs:
+        return runs[(runs[:, 1] - runs[:, 0] + 1) >= cfg.min_interval_windows * n_w]
+
+    times, mags, p_t, p_f, p_m = [], [], [], [], []
+    intervals: list[RepetitiveInterval] = []
+    for ph, (a0, a1) in enumerate(manipulation_intervals):
+        i0 = int(np.searchsorted(t, float(a0), side="left"))
+        i1 = int(np.searchsorted(t, float(a1), side="right"))
+        duration = float(a1) - float(a0)
+        where = f"manipulation phase {ph} ({float(a0):.2f}–{float(a1):.2f} s)"
+        n_ph = (i1 - i0) - (1 - (i1 - i0) % 2)  # odd
+        if cfg.method == "paper":
+            # [ours] A phase shorter than the window is analysed with a window as long as the
+            # phase (odd length), down to min_window_s; the frequency grid stays the same.
+            n_w = min(n_win, n_ph)
+            if n_w < max(n_min, 5):
+                warnings.append(
+                    f"{where} is shorter than the shortest spectrogram window "
+                    f"({cfg.min_window_s} s): not analysed for repetition"
+                )
+                continue
+            if n_w < n_win:
+                warnings.append(
+                    f"{where} is shorter than the {cfg.window_s} s spectrogram window: "
+                    f"analysed with a {n_w * dt:.2f} s window"
+                )
+            how = f"spectrogram ({n_w * dt:.2f} s window)"
+        else:
+            # [ours] The rule "at least p_min peaks" is about cycles: a phase of p_min cycles
+            # at the highest frequency considered is the shortest that can hold one.
+            if n_ph < 5 or duration < cfg.p_min / f_max:
+                warnings.append(
+                    f"{where} is shorter than {cfg.p_min:g} cycles at {f_max:g} Hz: not "
+                    "analysed for repetition"
+                )
+                continue
+            found = _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg)
+            for item in found:
+                if isinstance(item, str):
+                    warnings.append(f"{where}: {item}")
+                else:
+                    intervals.append(dataclasses.replace(item, phase_index=ph))
+            if duration < cfg.window_s:
+                warnings.append(
+                    f"{where} is shorter than the {cfg.window_s} s window: its spectrum "
+                    f"resolves {1.0 / duration:.2f} Hz (1 / {duration:.2f} s); analysed with "
+                    f"windows of {cfg.window_cycles:g} cycles"
+                )
+            # The paper's spectrogram is still computed, for the plots (Fig. 12/13).
+            n_w = min(n_win, n_ph)
+            if n_w < max(n_min, 5):
+                continue
+            how = ""
+        mag, counts, f_peak, peak = counting(i0, i1, n_w, duration)
+        times.append(t[i0:i1])
+        mags.append(mag)
+        p_t.append(t[i0:i1][counts])
+        p_f.append(f_peak[counts])
+        p_m.append(peak[counts])
+        if cfg.method != "paper":
+            continue
+        for r0, r1 in runs_of(counts, n_w):
             sel = counts[r0 : r1 + 1]
-            f0 = float(np.median(f_peak[r0 : r1 + 1][sel]))
+            f_spec = float(np.median(f_peak[r0 : r1 + 1][sel]))
             s, e = i0 + int(r0), i0 + int(r1)
             if cfg.refine_edges:
-                s, e = _refine_edges(x, fs, i0, i1, s, e, f0, n_w, cfg)
+                s, e = _refine_edges(x, fs, i0, i1, s, e, f_spec, n_w, cfg)
             start, end = float(t[s]), float(t[e])
             intervals.append(
                 RepetitiveInterval(
                     start=start,
                     end=end,
-                    frequency_hz=f0,
-                    cycles=f0 * (end - start),
+                    frequency_hz=f_spec,
+                    cycles=f_spec * (end - start),
                     phase_index=ph,
+                    evidence=how,
+                    window_s=n_w * dt,
                 )
             )
 
@@ -404,6 +523,278 @@ def detect_repetition(
         peak_freqs=cat(p_f),
         peak_magnitudes=cat(p_m),
         warnings=tuple(warnings),
+    )
+
+
+def _interpolated_peak(mag: np.ndarray, k: np.ndarray, cols: np.ndarray, n_keep: int):
+    """Parabolic interpolation of the log magnitude around peak bins ``k``, in bins."""
+    km = np.clip(k, 1, n_keep - 2)
+    y0 = np.log(np.maximum(mag[km - 1, cols], 1e-300))
+    y1 = np.log(np.maximum(mag[km, cols], 1e-300))
+    y2 = np.log(np.maximum(mag[km + 1, cols], 1e-300))
+    den = y0 - 2.0 * y1 + y2
+    delta = np.where(den < 0.0, 0.5 * (y0 - y2) / np.where(den < 0.0, den, -1.0), 0.0)
+    return km + np.clip(delta, -0.5, 0.5)
+
+
+def _cycles_spectrogram(y: np.ndarray, fs: float, freqs: np.ndarray, cfg):
+    """Sinusoid fit in windows of ``window_cycles`` cycles at each frequency.
+
+    Parameters
+    ----------
+    y : (m,) float
+        One phase of the signal.
+    freqs : (k,) float
+        Frequencies, Hz; the window at f lasts window_cycles / f (at most ``window_s``).
+
+    Returns
+    -------
+    (k, m) float
+        The fraction of the window's (weighted) variance that a sinusoid at f explains (1 for
+        a pure sinusoid, near 0 for broadband noise); NaN where the window does not fit in the
+        phase (internal only: the caller masks it).
+    """
+    m = y.size
+    out = np.full((freqs.size, m), np.nan)
+    for j, f in enumerate(freqs):  # loop over the ~80 frequencies, vectorized over frames
+        n_w = int(round(min(cfg.window_cycles / f, cfg.window_s) * fs))
+        n_w += 1 - n_w % 2
+        if n_w > m or n_w < 5:
+            continue
+        w = get_window(cfg.window, n_w, fftbins=False)
+        e = w * np.exp(-2j * np.pi * f * np.arange(n_w) / fs)
+        sw = w.sum()
+        # 'valid' correlations: one value per window position (centre = start + n_w // 2).
+        s_y = fftconvolve(y, w[::-1], mode="valid") / sw
+        s_yy = fftconvolve(y * y, w[::-1], mode="valid") / sw
+        c = fftconvolve(y, e[::-1], mode="valid") - s_y * e.sum()  # the window's mean removed
+        var = np.maximum(s_yy - s_y**2, 1e-300)
+        amp2 = (2.0 * np.abs(c) / sw) ** 2
+        h = n_w // 2
+        out[j, h : h + c.size] = np.minimum(amp2 / (2.0 * var), 1.0)
+    return out
+
+
+def _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg) -> list:
+    """Method "cycles" in one phase: intervals (phase_index to be set) and notes (str)."""
+    y = x[i0:i1]
+    m = y.size
+    duration = m / fs
+    f_lo = max(cfg.p_min / duration, 1.0 / cfg.window_s)
+    if f_lo >= f_max:
+        return [f"{cfg.p_min:g} cycles do not fit below {f_max:g} Hz: not analysed"]
+    n_f = max(2, int(np.ceil(np.log(f_max / f_lo) / np.log(1.0 + cfg.frequency_step))) + 1)
+    freqs = f_lo * (f_max / f_lo) ** np.linspace(0.0, 1.0, n_f)
+    fit = _cycles_spectrogram(y, fs, freqs, cfg)
+    valid = np.isfinite(fit)
+    fz = np.where(valid, fit, -1.0)
+    # The best frequency of each frame, a local maximum over frequency.
+    up = np.vstack([fz[:1] * 0 - 1.0, fz[:-1]])
+    down = np.vstack([fz[1:], fz[:1] * 0 - 1.0])
+    fz = np.where((fz >= up) & (fz >= down), fz, -1.0)
+    j = np.argmax(fz, axis=0)
+    best = fz[j, np.arange(m)]
+    counts = best >= cfg.fit_min
+    out: list = []
+    runs = _runs(counts)
+    if not runs.size:
+        return out
+    f_best = freqs[j]
+    # Merge stretches closer than one window of their frequency.
+    groups = [list(runs[0])]
+    for r0, r1 in runs[1:]:
+        f_prev = float(np.median(f_best[groups[-1][0] : groups[-1][1] + 1]))
+        if r0 - groups[-1][1] - 1 < cfg.window_cycles / f_prev * fs:
+            groups[-1][1] = r1
+        else:
+            groups.append([r0, r1])
+    for r0, r1 in groups:
+        sel = counts[r0 : r1 + 1]
+        f_spec = float(np.median(f_best[r0 : r1 + 1][sel]))
+        half = int(round(0.5 * min(cfg.window_cycles / f_spec, cfg.window_s) * fs))
+        s, e = i0 + max(int(r0) - half, 0), i0 + min(int(r1) + half, m - 1)
+        if (e - s) / fs < cfg.p_min / f_spec * 0.9:
+            continue  # the counting frames span fewer than p_min cycles
+        w_s = min(cfg.window_cycles / f_spec, cfg.window_s)
+        iv = _confirm(t, x, roll, i0, i1, s, e, f_spec, 1.0 / w_s, cfg)
+        how = (
+            f"sinusoid fit in windows of {cfg.window_cycles:g} cycles ({w_s:.2f} s at "
+            f"{f_spec:.2f} Hz, fit {float(np.median(best[r0 : r1 + 1][sel])):.2f})"
+        )
+        if isinstance(iv, str):
+            out.append(f"{how} but {iv}")
+            continue
+        out.append(dataclasses.replace(iv, evidence=f"{how} + {iv.evidence}", window_s=w_s))
+    return out
+
+
+def _autocorrelation(y: np.ndarray) -> np.ndarray:
+    """Normalized, unbiased autocorrelation of a detrended series, lags 0..m-1."""
+    m = y.size
+    spec = np.fft.rfft(y, 2 * m)
+    ac = np.fft.irfft(np.abs(spec) ** 2, 2 * m)[:m]
+    if not ac[0] > 0.0:
+        return np.zeros(m)
+    return ac / ac[0] * m / np.maximum(m - np.arange(m), 1)
+
+
+def _acf_period(y: np.ndarray, fs: float, f_spec: float):
+    """(frequency, r) of the autocorrelation's highest local maximum near lag 1 / f_spec.
+
+    Lags from 0.5 to 1.5 periods are searched, at most half the series (so that at least as
+    many samples overlap as the lag spans); None when there is no local maximum there.
+    """
+    m = y.size
+    k = np.arange(m, dtype=float) - 0.5 * (m - 1)
+    y = y - y.mean() - (y @ k) / (k @ k) * k
+    r = _autocorrelation(y)
+    lo = max(1, int(np.floor(0.5 * fs / f_spec)))
+    hi = min(int(np.ceil(1.5 * fs / f_spec)), m // 2)
+    if hi - lo < 2:
+        return None
+    seg = r[lo - 1 : hi + 2]
+    inner = (seg[1:-1] > seg[:-2]) & (seg[1:-1] >= seg[2:])
+    if not inner.any():
+        return None
+    cand = np.flatnonzero(inner)
+    j = int(cand[np.argmax(seg[1:-1][cand])]) + lo
+    y0, y1, y2 = r[j - 1], r[j], r[min(j + 1, m - 1)]
+    den = y0 - 2.0 * y1 + y2
+    delta = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5)) if den < 0.0 else 0.0
+    return fs / (j + delta), float(y1)
+
+
+def _extremes(xs: np.ndarray, fs: float, f: float, prominence: float):
+    """Peak and trough indices of a smoothed series: one per cycle at frequency f at most."""
+    if not prominence > 0.0:
+        return np.zeros(0, int), np.zeros(0, int)
+    kw = dict(distance=max(1, int(0.5 * fs / f)), prominence=prominence)
+    return find_peaks(xs, **kw)[0], find_peaks(-xs, **kw)[0]
+
+
+def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
+    """Cycle durations, s: spacings of the upward and of the downward crossings of the level
+    halfway between the peaks and the troughs (sharper in time than the extremes, which lie
+    anywhere on a plateau), pauses left out.
+
+    The level follows the extremes (a straight line through the peaks' values and one through
+    the troughs'), so that a slow drift of the area does not move the crossings. A spacing
+    longer than ``pause_factor`` times the lower quartile is a pause (a regrip between twists)
+    and does not count.
+    """
+    if pk.size == 0 or tr.size == 0:
+        return np.zeros(0)
+    i = np.arange(xs.size, dtype=float)
+
+    def line(idx):  # straight line through the extremes' values (constant for one)
+        if idx.size < 2:
+            return np.full(xs.size, float(xs[idx].mean()))
+        c = np.polyfit(idx.astype(float), xs[idx], 1)
+        return c[0] * i + c[1]
+
+    d = xs - 0.5 * (line(pk) + line(tr))
+    lo, hi = int(min(pk[0], tr[0])), int(max(pk[-1], tr[-1]))
+    d = d[lo : hi + 1]
+    k = np.flatnonzero(np.sign(d[1:]) != np.sign(d[:-1]))
+    tc = (k + d[k] / (d[k] - d[k + 1])) / fs  # linear interpolation of the crossing
+    rising = d[k + 1] > d[k]
+    gaps = []
+    for sel in (rising, ~rising):
+        c = tc[sel]
+        if c.size > 1:  # noise may cross twice on one edge: keep the first of close crossings
+            c = c[np.concatenate(([True], np.diff(c) > 0.25 / f_spec))]
+        gaps.append(np.diff(c))
+    g = np.concatenate(gaps)
+    if g.size == 0:
+        return g
+    return g[g <= pause_factor * np.percentile(g, 25)]
+
+
+def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, cfg):
+    """Second, independent evidence and the signal's cycles for a spectral interval.
+
+    The second estimate is the period of the signal itself: the spacing of the smoothed
+    area's peaks and troughs, and the autocorrelation of the area (and of the wrist roll when
+    given). At least one must agree with the spectral frequency within ``agreement`` or the
+    window's resolution (1 / window), whichever is wider, and the signal must hold at least
+    p_min cycles.
+
+    Returns a :class:`RepetitiveInterval` (phase_index and window to be filled in) or the
+    reason the interval is not confirmed.
+    """
+    fs = 1.0 / (t[1] - t[0])
+    period = 1.0 / f_spec
+    tol = max(cfg.agreement * f_spec, resolution)
+    # Near a phase end the extremes are looked for up to the end and a little beyond it: the
+    # hand closes on the object before the grasp and opens after the release, so a trough at
+    # the end of the phase has a higher neighbour outside it.
+    # The extremes are looked for over the whole phase and a little beyond its ends (the hand
+    # closes on the object before the grasp and opens after the release, so a trough at an
+    # end has a higher neighbour outside the phase), with the prominence the interval's own
+    # range sets; the interval's extremes are then extended to their neighbours as long as
+    # these follow within a period plus a regrip pause (a twist paused for a regrip goes on).
+    margin = int(round(max(0.25 * period, cfg.edge_margin_s) * fs))
+    a, b = max(i0 - margin, 0), min(i1 - 1 + margin, t.size - 1)
+    f_cut = min(3.0 * f_spec, 0.45 * fs)
+    xs = sosfiltfilt(butter(2, f_cut, btype="lowpass", fs=fs, output="sos"), x[a : b + 1])
+    core = xs[s - a : e - a + 1]
+    span = float(np.percentile(core, 95) - np.percentile(core, 5))
+    pk, tr = _extremes(xs, fs, f_spec, cfg.extreme_fraction * span)
+    ext = np.sort(np.concatenate([pk, tr]))
+    inside = np.flatnonzero((ext >= s - a) & (ext <= e - a))
+    if inside.size == 0:
+        return "no extremes of the area in the interval: not reported"
+    step = (period + cfg.max_pause_s) * fs
+    gap_ok = np.diff(ext) <= step
+    lo, hi = int(inside[0]), int(inside[-1])
+    while lo > 0 and gap_ok[lo - 1]:
+        lo -= 1
+    while hi < ext.size - 1 and gap_ok[hi]:
+        hi += 1
+    keep = ext[lo : hi + 1]
+    # Cycles of the phase only: an extreme may lie just outside it (a plateau that reaches the
+    # phase's end has its lowest point anywhere on it) by up to the edge margin.
+    allow = int(round(min(0.25 * period, cfg.edge_margin_s) * fs))
+    keep = keep[(keep >= i0 - a - allow) & (keep <= i1 - 1 - a + allow)]
+    pk, tr = np.intersect1d(pk, keep), np.intersect1d(tr, keep)
+    cycles = max(pk.size, tr.size)
+    if cycles < cfg.p_min:
+        return f"only {cycles} cycles in the signal (< {cfg.p_min:g}): not reported"
+    gaps = _crossing_gaps(xs, pk, tr, fs, f_spec, cfg.pause_factor)
+    if gaps.size == 0:
+        return "no level crossings between the extremes: not reported"
+    evidence = []
+    f_ext = float(1.0 / gaps.mean())
+    if abs(f_ext - f_spec) <= tol:
+        evidence.append(f"{cycles} cycles of the area at {f_ext:.2f} Hz")
+    r_best = None
+    for name, sig in (("area", x), ("roll", roll)):
+        if sig is None:
+            continue
+        got = _acf_period(sig[max(s, i0) : min(e, i1 - 1) + 1], fs, f_spec)
+        if got is None:
+            continue
+        f_a, r = got
+        if r >= cfg.acf_min and abs(f_a - f_spec) <= tol:
+            evidence.append(f"autocorrelation of the {name} (r = {r:.2f} at {f_a:.2f} Hz)")
+            r_best = r if r_best is None else max(r, r_best)
+    if not evidence:
+        return (
+            f"neither the area's extremes ({f_ext:.2f} Hz) nor an autocorrelation peak of "
+            f"r >= {cfg.acf_min:g} agree within {tol:.2f} Hz: not reported"
+        )
+    idx = np.concatenate([pk, tr])
+    quarter = int(round(0.25 * fs / f_ext))
+    start = float(t[max(a + int(idx.min()) - quarter, i0)])
+    end = float(t[min(a + int(idx.max()) + quarter, i1 - 1)])
+    return RepetitiveInterval(
+        start=start,
+        end=end,
+        frequency_hz=f_ext,
+        cycles=float(cycles),
+        phase_index=-1,
+        evidence=" + ".join(evidence),
+        autocorrelation=r_best,
     )
 
 
