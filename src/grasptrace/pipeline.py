@@ -563,7 +563,8 @@ def _repetition_by_subtask(rep, intervals) -> list[tuple[dict, ...]]:
             if a <= mid <= b:
                 out[i].append(
                     {"start": float(iv.start), "end": float(iv.end),
-                     "frequency_hz": float(iv.frequency_hz), "cycles": float(iv.cycles)}
+                     "frequency_hz": float(iv.frequency_hz), "cycles": float(iv.cycles),
+                     "evidence": iv.evidence, "window_s": float(iv.window_s)}
                 )  # fmt: skip
                 break
     return [tuple(x) for x in out]

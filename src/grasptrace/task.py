@@ -128,7 +128,7 @@ def _whole_recording_repetition(analysis) -> list | None:
         return None
     return [
         {"start": _num(iv.start), "end": _num(iv.end), "frequency_hz": _num(iv.frequency_hz),
-         "cycles": _num(iv.cycles)}
+         "cycles": _num(iv.cycles), "evidence": iv.evidence, "window_s": _num(iv.window_s)}
         for iv in analysis.repetition.intervals
     ]  # fmt: skip
 
