@@ -26,6 +26,32 @@ Adaptations to sampling rates far above the paper's 2 Hz [ours, all named in
 All transforms are computed with :class:`scipy.signal.ShortTimeFFT`; to avoid its per-slice
 Python loop at hop 1, the signal is stacked as ``batch`` shifted copies and transformed with hop
 ``batch``, which yields exactly the hop-1 transforms.
+
+Method "cycles" (the default, [ours], issue 19). The rule "at least P_min peaks" is about
+cycles, and real screwing is short: a cap turned 4–7 times at 0.7–1.5 Hz is a 3–8 s phase,
+shorter than the 9.5 s window, whose resolution (1 / 9.5 s) and whose span (up to ten cycles
+of a fast twist) then no longer fit the phase. A phase of duration D resolves only 1 / D Hz
+(stated in a warning for phases shorter than ``window_s``). So:
+
+1. Spectral evidence with a window in cycles: at each frequency f from F_min = P_min / D
+   (and 1 / window_s) to ``max_frequency_hz``, a Hann window of ``window_cycles`` cycles
+   (3 = P_min; at most ``window_s``) slides over the phase, and at each position the
+   fraction of the window's variance a sinusoid at f explains is computed (1 for a pure
+   sinusoid; broadband noise and a single bump explain little at any one frequency). Frames
+   whose best frequency explains at least ``fit_min`` form candidate intervals.
+2. A second, independent estimate must agree, within ``agreement`` or the window's
+   resolution (1 / window, a third of f for three cycles): the period of the signal itself
+   (the smoothed area's level crossings between its peaks and troughs) or the
+   autocorrelation of the area (and of the wrist roll, which a twist drives, when given).
+   ``evidence`` says which agreed.
+3. The cycles are counted on the signal: peaks and troughs of the area smoothed below 3 f,
+   of prominence at least ``extreme_fraction`` of the interval's range, extended to
+   neighbours that follow within a period plus ``max_pause_s`` (a regrip between twists);
+   at least P_min of them are needed. The frequency is 1 / the mean crossing spacing, pauses
+   (spacings over ``pause_factor`` times the lower quartile) left out.
+
+The paper's spectrogram is still computed in both methods (for the plots of Fig. 12/13);
+``method="paper"`` reports its intervals as before.
 """
 
 from __future__ import annotations
@@ -585,7 +611,16 @@ def _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg) -> list:
         return [f"{cfg.p_min:g} cycles do not fit below {f_max:g} Hz: not analysed"]
     n_f = max(2, int(np.ceil(np.log(f_max / f_lo) / np.log(1.0 + cfg.frequency_step))) + 1)
     freqs = f_lo * (f_max / f_lo) ** np.linspace(0.0, 1.0, n_f)
-    fit = _cycles_spectrogram(y, fs, freqs, cfg)
+    # [ours] The fit only needs the band up to f_max: it is computed at about 6 f_max samples
+    # per second (anti-aliased), a speed-up of fs / (6 f_max), not a change of result.
+    q = max(1, int(fs / (6.0 * f_max)))
+    if q > 1 and m > 15:
+        sos = butter(4, 0.4 * fs / q, btype="lowpass", fs=fs, output="sos")
+        yd = sosfiltfilt(sos, y)[::q]
+    else:
+        q, yd = 1, y
+    fs_d = fs / q
+    fit = _cycles_spectrogram(yd, fs_d, freqs, cfg)
     valid = np.isfinite(fit)
     fz = np.where(valid, fit, -1.0)
     # The best frequency of each frame, a local maximum over frequency.
@@ -593,7 +628,7 @@ def _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg) -> list:
     down = np.vstack([fz[1:], fz[:1] * 0 - 1.0])
     fz = np.where((fz >= up) & (fz >= down), fz, -1.0)
     j = np.argmax(fz, axis=0)
-    best = fz[j, np.arange(m)]
+    best = fz[j, np.arange(yd.size)]
     counts = best >= cfg.fit_min
     out: list = []
     runs = _runs(counts)
@@ -604,22 +639,24 @@ def _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg) -> list:
     groups = [list(runs[0])]
     for r0, r1 in runs[1:]:
         f_prev = float(np.median(f_best[groups[-1][0] : groups[-1][1] + 1]))
-        if r0 - groups[-1][1] - 1 < cfg.window_cycles / f_prev * fs:
+        if r0 - groups[-1][1] - 1 < cfg.window_cycles / f_prev * fs_d:
             groups[-1][1] = r1
         else:
             groups.append([r0, r1])
     for r0, r1 in groups:
         sel = counts[r0 : r1 + 1]
         f_spec = float(np.median(f_best[r0 : r1 + 1][sel]))
+        fit_med = float(np.median(best[r0 : r1 + 1][sel]))
+        r0, r1 = int(r0) * q, min(int(r1) * q + q - 1, m - 1)  # back to the full rate
         half = int(round(0.5 * min(cfg.window_cycles / f_spec, cfg.window_s) * fs))
-        s, e = i0 + max(int(r0) - half, 0), i0 + min(int(r1) + half, m - 1)
+        s, e = i0 + max(r0 - half, 0), i0 + min(r1 + half, m - 1)
         if (e - s) / fs < cfg.p_min / f_spec * 0.9:
             continue  # the counting frames span fewer than p_min cycles
         w_s = min(cfg.window_cycles / f_spec, cfg.window_s)
         iv = _confirm(t, x, roll, i0, i1, s, e, f_spec, 1.0 / w_s, cfg)
         how = (
             f"sinusoid fit in windows of {cfg.window_cycles:g} cycles ({w_s:.2f} s at "
-            f"{f_spec:.2f} Hz, fit {float(np.median(best[r0 : r1 + 1][sel])):.2f})"
+            f"{f_spec:.2f} Hz, fit {fit_med:.2f})"
         )
         if isinstance(iv, str):
             out.append(f"{how} but {iv}")
