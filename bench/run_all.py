@@ -32,6 +32,7 @@ BENCHES: dict[str, tuple[list[str], list[str]]] = {
     "long": ([], ["--minutes", "5"]),
     "end_to_end": ([], ["--runs", "1"]),
     "accuracy": ([], ["--n", "4", "--leaf-n", "1", "--paper-n", "1", "--screw-n", "1"]),
+    "repetition": ([], ["--seed", "2000000", "--n-screw", "2", "--n-other", "2"]),
 }
 
 
