@@ -774,8 +774,15 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, cfg):
     a, b = max(i0 - margin, 0), min(i1 - 1 + margin, t.size - 1)
     f_cut = min(3.0 * f_spec, 0.45 * fs)
     xs = sosfiltfilt(butter(2, f_cut, btype="lowpass", fs=fs, output="sos"), x[a : b + 1])
+    # The prominence is relative to the wider of the interval's and the whole phase's range
+    # (5-95 %): a cycle must stand out from what the area does in the phase, so that a stretch
+    # of noise, whose own range is small, cannot count its wiggles as cycles.
     core = xs[s - a : e - a + 1]
-    span = float(np.percentile(core, 95) - np.percentile(core, 5))
+    phase = xs[i0 - a : i1 - a]
+    span = max(
+        float(np.percentile(core, 95) - np.percentile(core, 5)),
+        float(np.percentile(phase, 95) - np.percentile(phase, 5)),
+    )
     pk, tr = _extremes(xs, fs, f_spec, cfg.extreme_fraction * span)
     ext = np.sort(np.concatenate([pk, tr]))
     inside = np.flatnonzero((ext >= s - a) & (ext <= e - a))
@@ -800,10 +807,13 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, cfg):
     gaps = _crossing_gaps(xs, pk, tr, fs, f_spec, cfg.pause_factor)
     if gaps.size == 0:
         return "no level crossings between the extremes: not reported"
-    evidence = []
     f_ext = float(1.0 / gaps.mean())
-    if abs(f_ext - f_spec) <= tol:
-        evidence.append(f"{cycles} cycles of the area at {f_ext:.2f} Hz")
+    if not abs(f_ext - f_spec) <= tol:
+        # The cycles are counted on these extremes: they must follow the spectral rhythm.
+        return (
+            f"the area's extremes give {f_ext:.2f} Hz, not within {tol:.2f} Hz of it: not reported"
+        )
+    evidence = [f"{cycles} cycles of the area at {f_ext:.2f} Hz"]
     r_best = None
     for name, sig in (("area", x), ("roll", roll)):
         if sig is None:
@@ -815,11 +825,6 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, cfg):
         if r >= cfg.acf_min and abs(f_a - f_spec) <= tol:
             evidence.append(f"autocorrelation of the {name} (r = {r:.2f} at {f_a:.2f} Hz)")
             r_best = r if r_best is None else max(r, r_best)
-    if not evidence:
-        return (
-            f"neither the area's extremes ({f_ext:.2f} Hz) nor an autocorrelation peak of "
-            f"r >= {cfg.acf_min:g} agree within {tol:.2f} Hz: not reported"
-        )
     idx = np.concatenate([pk, tr])
     quarter = int(round(0.25 * fs / f_ext))
     start = float(t[max(a + int(idx.min()) - quarter, i0)])
