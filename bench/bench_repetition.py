@@ -28,8 +28,10 @@ Seeds: 2000000+ were used for tuning; 2100000+ are the evaluation seeds (issue 1
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import pathlib
+import signal
 import statistics
 import sys
 import time
@@ -65,6 +67,23 @@ OTHER = [
 IMAGES = {"image_width": 160, "image_height": 120}
 
 
+SIM_TIMEOUT_S = 120  # a seed whose grasp the simulator cannot build in this time is skipped
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float):
+    def handler(signum, frame):
+        raise TimeoutError(f"took longer than {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, handler)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
 def plan(seed: int, n_screw: int, n_other: int) -> list[tuple[str, str, int, dict]]:
     out = [("screw", "paper-screw", seed + i, SCREW) for i in range(n_screw)]
     for i in range(n_other):
@@ -86,7 +105,8 @@ def profiles_of(work: pathlib.Path, kind: str, scenario: str, seed: int, overrid
         }
     bundle = work / "sims" / f"{scenario}-{seed}"
     if not (bundle / "truth.json").is_file():
-        simulate(scenario, bundle, seed=seed, overwrite=True, **overrides, **IMAGES)
+        with time_limit(SIM_TIMEOUT_S):
+            simulate(scenario, bundle, seed=seed, overwrite=True, **overrides, **IMAGES)
     rec = load_recording(bundle)
     cfg = Config()
     track = hand_track(rec)
