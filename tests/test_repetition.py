@@ -311,3 +311,18 @@ def test_a_simulated_screw_task_end_to_end(tmp_path):
     # The paper's rule alone misses this 4.9 s phase of fast twists (issue 19).
     paper = detect_repetition(an.profiles.t, an.profiles.area, [st.phases["manipulation"]], PAPER)
     assert paper.intervals == ()
+
+
+@pytest.mark.parametrize("fs", [2.0, 10.0, 30.0])
+def test_white_noise_at_low_sample_rates_is_not_repetition(fs):
+    # Few samples per cycle make noise look periodic: the cycles need several samples each.
+    t = np.arange(0, 60, 1 / fs)
+    for seed in range(4):
+        area = np.random.default_rng(seed).normal(size=t.size)
+        for phases in ([(0.0, 60.0)], [(10.0, 12.0), (20.0, 50.0)], [(5.0, 9.0), (30.0, 36.0)]):
+            assert detect_repetition(t, area, phases).intervals == ()
+    # ... while a sinusoid of 8 samples per cycle at 10 Hz still is.
+    if fs == 10.0:
+        area = 1.0 + 0.2 * np.sin(2 * np.pi * 1.25 * t)
+        (iv,) = detect_repetition(t, area, [(20.0, 26.0)]).intervals
+        assert iv.frequency_hz == pytest.approx(1.25, rel=0.03) and abs(iv.cycles - 7.5) <= 1

@@ -149,6 +149,16 @@ class RepetitionConfig:
     extreme_fraction : float
         [ours] "cycles": a peak or trough of the smoothed area counts as a cycle when its
         prominence is at least this fraction of the interval's 5–95 % range.
+    max_cycle_cv : float
+        [ours] "cycles": largest coefficient of variation of the cycle durations (pauses left
+        out); a person's twists vary by several percent, noise crossings by about 50 %.
+    min_samples_per_cycle : float
+        [ours] "cycles": frequencies above fs / this are not analysed (a cycle's extremes
+        and crossings need several samples; near the Nyquist frequency noise looks periodic).
+    fit_min, frequency_step, edge_margin_s, max_pause_s : float
+        [ours] "cycles": least fraction of a window's variance the sinusoid must explain;
+        relative step of the frequency grid; how far beyond a phase end its extremes are
+        looked for, s; longest regrip pause between two twists, s.
     pause_factor : float
         [ours] "cycles": spacings of the extremes longer than this times their median are
         pauses (a regrip between twists) and are left out of the period.
@@ -179,6 +189,8 @@ class RepetitionConfig:
     fit_min: float = 0.5
     edge_margin_s: float = 0.3
     max_pause_s: float = 1.0
+    max_cycle_cv: float = 0.3
+    min_samples_per_cycle: float = 6.0
     frequency_step: float = 0.03
 
     def __post_init__(self) -> None:
@@ -493,7 +505,10 @@ def detect_repetition(
                     "analysed for repetition"
                 )
                 continue
-            found = _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg)
+            # A cycle's extremes and crossings need several samples: near the Nyquist
+            # frequency noise looks like oscillation.
+            f_top = min(f_max, fs / cfg.min_samples_per_cycle)
+            found = _cycles_in_phase(t, x, roll, i0, i1, fs, f_top, cfg)
             for item in found:
                 if isinstance(item, str):
                     warnings.append(f"{where}: {item}")
@@ -653,7 +668,7 @@ def _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg) -> list:
         if (e - s) / fs < cfg.p_min / f_spec * 0.9:
             continue  # the counting frames span fewer than p_min cycles
         w_s = min(cfg.window_cycles / f_spec, cfg.window_s)
-        iv = _confirm(t, x, roll, i0, i1, s, e, f_spec, 1.0 / w_s, cfg)
+        iv = _confirm(t, x, roll, i0, i1, s, e, f_spec, 1.0 / w_s, f_max, cfg)
         how = (
             f"sinusoid fit in windows of {cfg.window_cycles:g} cycles ({w_s:.2f} s at "
             f"{f_spec:.2f} Hz, fit {fit_med:.2f})"
@@ -661,6 +676,10 @@ def _cycles_in_phase(t, x, roll, i0, i1, fs, f_max, cfg) -> list:
         if isinstance(iv, str):
             out.append(f"{how} but {iv}")
             continue
+        if any(
+            isinstance(o, RepetitiveInterval) and o.start < iv.end and iv.start < o.end for o in out
+        ):
+            continue  # the same cycles, reached from another stretch of the fit
         out.append(dataclasses.replace(iv, evidence=f"{how} + {iv.evidence}", window_s=w_s))
     return out
 
@@ -747,7 +766,7 @@ def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     return g[g <= pause_factor * np.percentile(g, 25)]
 
 
-def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, cfg):
+def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, f_max, cfg):
     """Second, independent evidence and the signal's cycles for a spectral interval.
 
     The second estimate is the period of the signal itself: the spacing of the smoothed
@@ -808,7 +827,15 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, cfg):
     if gaps.size == 0:
         return "no level crossings between the extremes: not reported"
     f_ext = float(1.0 / gaps.mean())
-    if not abs(f_ext - f_spec) <= tol:
+    cv = float(gaps.std() / gaps.mean()) if gaps.size > 1 else 0.0
+    if cv > cfg.max_cycle_cv:
+        # A rhythm is regular: a person's twists vary by several percent from one to the
+        # next, the crossings of noise by about half their spacing.
+        return (
+            f"the area's cycles vary by {100 * cv:.0f} % (> {100 * cfg.max_cycle_cv:.0f} %): "
+            "not reported"
+        )
+    if not (abs(f_ext - f_spec) <= tol and f_ext <= f_max):
         # The cycles are counted on these extremes: they must follow the spectral rhythm.
         return (
             f"the area's extremes give {f_ext:.2f} Hz, not within {tol:.2f} Hz of it: not reported"
