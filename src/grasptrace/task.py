@@ -242,7 +242,7 @@ def grasp_block(g: GraspRecognition | None) -> dict:
 def _repetitive(intervals) -> list[dict]:
     return [
         {"start": _num(iv.start), "end": _num(iv.end), "frequency_hz": _num(iv.frequency_hz),
-         "cycles": _num(iv.cycles)}
+         "cycles": _num(iv.cycles), "evidence": iv.evidence, "window_s": _num(iv.window_s)}
         for iv in intervals
     ]  # fmt: skip
 
