@@ -30,6 +30,7 @@ __all__ = [
     "nearest_contacts",
     "point_segment_closest",
     "point_triangle_closest",
+    "box_surface_distances",
 ]
 
 
@@ -334,6 +335,53 @@ def point_triangle_closest(p: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.nd
     k = np.argmin(np.sum((cands - p) ** 2, axis=-1), axis=0)
     edge = np.take_along_axis(cands, k[None, ..., None], axis=0)[0]
     return np.where(inside[..., None], proj, edge), np.sqrt(sq)
+
+
+def box_surface_distances(
+    points: np.ndarray, R_X_B: np.ndarray, centre_X: np.ndarray, half_extents: np.ndarray
+) -> np.ndarray:
+    """Exact signed distances from points to the surfaces of oriented boxes.
+
+    Parameters
+    ----------
+    points : (m, 3) float
+        Query points in frame X, metres (finite).
+    R_X_B : (..., 3, 3) float
+        Orientation of each box's axes in X (columns: the box's x, y, z axes).
+    centre_X : (..., 3) float
+        Box centres in X, metres.
+    half_extents : (..., 3) float
+        Half the box's size along its own x, y, z axes, metres (>= 0).
+
+    Returns
+    -------
+    distance : (..., m) float
+        Metres, negative inside (minus the depth to the nearest face), 0 on the surface.
+
+    Notes
+    -----
+    In the box's frame, with q = |p| - h per axis, the distance is |max(q, 0)| outside and
+    max(q) inside: exact for every point (faces, edges and corners alike).
+    """
+    p = _as_points(points)
+    R = np.asarray(R_X_B, dtype=float)
+    c = np.asarray(centre_X, dtype=float)
+    h = np.asarray(half_extents, dtype=float)
+    if R.shape[-2:] != (3, 3) or c.shape[-1:] != (3,) or h.shape[-1:] != (3,):
+        raise GeometryInputError(
+            f"boxes need R (..., 3, 3), centre (..., 3), half extents (..., 3); found"
+            f" {R.shape}, {c.shape}, {h.shape}"
+        )
+    if not (np.isfinite(R).all() and np.isfinite(c).all() and np.isfinite(h).all()):
+        raise GeometryInputError("box geometry must be finite")
+    if np.any(h < 0):
+        raise GeometryInputError(f"box half extents must be >= 0, found {h.min()}")
+    # Coordinates of every point in every box's frame: (..., m, 3).
+    local = np.einsum("...ji,...mj->...mi", R, p - c[..., None, :])
+    q = np.abs(local) - h[..., None, :]
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    inside = np.minimum(np.max(q, axis=-1), 0.0)
+    return outside + inside
 
 
 @dataclass(frozen=True)
