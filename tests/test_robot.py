@@ -1,0 +1,350 @@
+"""Tests of grasptrace.robot (analysis.md §8) and grasptrace.feix."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import re
+
+import numpy as np
+import pytest
+import trimesh
+
+from grasptrace.contacts import Contact, ContactWeb
+from grasptrace.elevation import TablePlane
+from grasptrace.errors import ConfigError, GrasptraceError
+from grasptrace.feix import FEIX, feix_block
+from grasptrace.fingers import VirtualFinger, VirtualFingers
+from grasptrace.proximity import box_surface_distances
+from grasptrace.robot import (
+    GRIPPERS,
+    RobotConfig,
+    antipodal,
+    closing_axis_angle_deg,
+    contact_wrenches,
+    epsilon_from_wrenches,
+    ferrari_canny_epsilon,
+    gripper_boxes,
+    robot_grasps,
+    robot_plan,
+)
+from grasptrace.surface import OrientedPoints, oriented_points_from_mesh
+from grasptrace.taxonomy import LEAVES
+from grasptrace.transforms import apply_transform, make_transform, rot_z
+
+MU = 0.5
+TABLE = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(0, bool), 0.0, np.eye(4))
+
+
+def contact(segment, p, n) -> Contact:
+    p = np.asarray(p, float)
+    return Contact(segment, p, np.asarray(n, float), 0.0, p)
+
+
+def web_of(*contacts) -> ContactWeb:
+    return ContactWeb(tuple(contacts), np.zeros(16, bool), len(contacts), len(contacts))
+
+
+def fingers_of(*groups) -> VirtualFingers:
+    return VirtualFingers(
+        tuple(VirtualFinger(tuple(m), 1.0, np.asarray(d, float)) for m, d in groups), 1.0, True
+    )
+
+
+# --------------------------------------------------------------------------- box distances
+
+
+def test_box_distances_are_exact_on_faces_edges_corners_and_inside():
+    R = rot_z(0.3)[:3, :3]
+    c = np.array([0.1, -0.2, 0.05])
+    h = np.array([0.01, 0.02, 0.03])
+    local = np.array(
+        [[0.0, 0.0, 0.0], [0.015, 0.0, 0.0], [0.015, 0.025, 0.0], [0.015, 0.025, 0.034],
+         [0.0, 0.019, 0.0], [0.01, 0.0, 0.0]]
+    )  # fmt: skip
+    expected = [-0.01, 0.005, math.hypot(0.005, 0.005), math.sqrt(0.005**2 * 2 + 0.004**2),
+                -0.001, 0.0]  # fmt: skip
+    d = box_surface_distances(local @ R.T + c, R, c, h)
+    np.testing.assert_allclose(d, expected, atol=1e-15)
+    # batches of boxes broadcast: (2, m)
+    pts = local @ R.T + c
+    d2 = box_surface_distances(pts, np.stack([R, R]), np.stack([c, c]), np.stack([h, h]))
+    np.testing.assert_allclose(d2, [expected, expected], atol=1e-15)
+
+
+# --------------------------------------------------------------------------- quality
+
+
+def test_antipodal_box_squeezed_across_its_faces_and_two_contacts_on_one_face():
+    a = 0.02
+    assert antipodal([0, a, 0], [0, 1, 0], [0, -a, 0], [0, -1, 0], friction=MU)
+    # two contacts on one face push the same way: never antipodal
+    assert not antipodal([0.01, a, 0], [0, 1, 0], [-0.01, a, 0], [0, 1, 0], friction=MU)
+    # the cone's edge: a line 1 % inside atan(mu) from the normals passes, 1 % beyond fails
+    tilt = math.atan(MU)
+
+    def across(angle):
+        return np.array([0.0, a, 0.0]) + 0.04 * np.array([math.sin(angle), -math.cos(angle), 0])
+
+    assert antipodal([0, a, 0], [0, 1, 0], across(0.99 * tilt), [0, -1, 0], friction=MU)
+    assert not antipodal([0, a, 0], [0, 1, 0], across(1.01 * tilt), [0, -1, 0], friction=MU)
+
+
+def test_contact_wrenches_by_hand():
+    a, r = 0.02, 0.05
+    w = contact_wrenches([[0, a, 0]], [[0, 1, 0]], [0, 0, 0], r, friction=MU, edges=8)
+    assert w.shape == (8, 6)
+    # every edge: unit inward normal component, tangential part of length mu
+    np.testing.assert_allclose(w[:, 1], -1.0, atol=1e-15)
+    np.testing.assert_allclose(np.hypot(w[:, 0], w[:, 2]), MU, atol=1e-15)
+    # torque (p x f) / r with p = (0, a, 0): (a f_z, 0, -a f_x) / r
+    np.testing.assert_allclose(w[:, 3], a * w[:, 2] / r, atol=1e-15)
+    np.testing.assert_allclose(w[:, 4], 0.0, atol=1e-15)
+    np.testing.assert_allclose(w[:, 5], -a * w[:, 0] / r, atol=1e-15)
+
+
+def test_epsilon_of_hand_computed_hulls():
+    eye = np.eye(6)
+    # cross-polytope: the facets are the 2^6 planes sum(s_i x_i) = 1, at distance 1/sqrt(6)
+    assert epsilon_from_wrenches(np.concatenate([eye, -eye])) == pytest.approx(1 / math.sqrt(6))
+    # hypercube [-1, 1]^6: distance 1
+    cube = np.array(np.meshgrid(*[[-1.0, 1.0]] * 6)).reshape(6, -1).T
+    assert epsilon_from_wrenches(cube) == pytest.approx(1.0)
+    # a shifted hull not containing the origin: 0
+    assert epsilon_from_wrenches(cube + 2.0) == 0.0
+
+
+def test_epsilon_of_a_symmetric_two_point_grasp_is_zero_by_hand():
+    # Two hard point contacts on a line cannot resist a torque about that line: every wrench
+    # has zero torque about y, the hull is flat in 6-D, and epsilon is 0 although the pair is
+    # antipodal (which is why pads are patches, see the next test).
+    a = 0.02
+    eps = ferrari_canny_epsilon([[0, a, 0], [0, -a, 0]], [[0, 1, 0], [0, -1, 0]], [0, 0, 0],
+                                0.03, friction=MU)  # fmt: skip
+    assert eps == 0.0
+    # two contacts on one face: every force has f_y < 0, the origin is outside: 0
+    eps = ferrari_canny_epsilon(
+        [[0.01, a, 0], [-0.01, a, 0], [0, a, 0.01], [0, a, -0.01]], [[0, 1, 0]] * 4,
+        [0, 0, 0], 0.03, friction=MU,
+    )  # fmt: skip
+    assert eps == 0.0
+
+
+def test_epsilon_of_two_patches_is_below_every_support_value():
+    a, s = 0.02, 0.005
+    pts, nrm = [], []
+    for side in (1, -1):
+        for off in ([s, 0, 0], [-s, 0, 0], [0, 0, s], [0, 0, -s]):
+            pts.append(np.array([0, side * a, 0]) + off)
+            nrm.append([0, side, 0])
+    w = contact_wrenches(pts, nrm, [0, 0, 0], 0.03, friction=MU)
+    eps = epsilon_from_wrenches(w)
+    assert eps > 0
+    # epsilon = min over unit u of max_i u . w_i: never above the support in any direction
+    rng = np.random.default_rng(7)
+    u = rng.normal(size=(20000, 6))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    support = (u @ w.T).max(axis=1)
+    assert eps <= support.min() + 1e-12
+    # and the support along a pure force across the closing axis (x) is mu: eps <= mu
+    assert eps <= MU
+
+
+# --------------------------------------------------------------------------- grasps on a box
+
+
+def box_model(size=(0.04, 0.05, 0.06)) -> OrientedPoints:
+    return oriented_points_from_mesh(trimesh.creation.box(size))
+
+
+def pinch_on_box(T_W_O, half_y=0.025, z=0.01):
+    p1 = apply_transform(T_W_O, np.array([[0.0, -half_y, z]]))[0]
+    p2 = apply_transform(T_W_O, np.array([[0.0, half_y, z]]))[0]
+    n2 = T_W_O[:3, :3] @ [0, 1, 0]
+    web = web_of(contact("thumb_dist", p1, -n2), contact("index_dist", p2, n2))
+    vf = fingers_of((("thumb",), n2), (("index",), -n2))
+    return web, vf
+
+
+@pytest.mark.parametrize("gripper", list(GRIPPERS))
+def test_pinch_on_a_box_maps_to_a_force_closure_grasp_across_it(gripper):
+    T = make_transform(rot_z(0.4)[:3, :3], [0.3, 0.1, 0.03])  # box standing on the table
+    web, vf = pinch_on_box(T)
+    (g,) = robot_grasps("nonvolar.fingertip.prismatic.2", web, vf, box_model(), T, TABLE,
+                        grippers=(gripper,), approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
+    assert g.made, g
+    assert g.opening_m == pytest.approx(0.05, abs=1e-9)
+    # the closing axis is the box's y (the line thumb -> index), +y toward the thumb
+    np.testing.assert_allclose(g.closing_axis_object, [0, -1, 0], atol=1e-9)
+    np.testing.assert_allclose(g.approach_object, [0, 0, -1], atol=1e-9)
+    assert g.force_closure and g.epsilon > 0
+    assert g.penetration_m <= 0.001 + 1e-12
+    assert g.table_clearance_m >= 0
+    assert np.all(g.face_gaps_m <= 0.003)
+    assert g.from_virtual_fingers == (("thumb",), ("index",))
+    # the pad contacts lie on the two faces (the pair's pads of the three-finger gripper
+    # overhang the box's edges, whose samples lie up to 1 mm, the patch band, inside)
+    np.testing.assert_allclose(np.abs(g.contacts_object[:, 1]), 0.025, atol=0.001)
+    # the frame is a rotation, x = y cross z
+    R = g.T_object_gripper[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(np.cross(R[:, 1], R[:, 2]), R[:, 0], atol=1e-12)
+    doc = g.to_json()
+    json.dumps(doc, allow_nan=False)
+    assert doc["made"] and doc["gripper"] == gripper
+
+
+def test_boxes_of_the_grasp_do_not_penetrate_and_pads_touch_the_faces():
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web, vf = pinch_on_box(T)
+    (g,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
+    corners, labels = gripper_boxes(g)
+    assert corners.shape == (3, 8, 3) and labels == ("pad_0", "pad_1", "palm")
+    # the pads' inner faces lie on the box's faces y = +-0.025
+    for k in range(2):
+        ys = corners[k, :, 1]
+        inner = ys[np.argmin(np.abs(ys))]
+        assert abs(inner) == pytest.approx(0.025, abs=1e-9)
+        np.testing.assert_allclose(np.ptp(corners[k], axis=0), [0.022, 0.008, 0.038], atol=1e-9)
+    # palm: 80 x 130 x 60 mm, 19 mm behind the pads' centres, above the box (approach down)
+    np.testing.assert_allclose(np.sort(np.ptp(corners[2], axis=0)), [0.06, 0.08, 0.13], atol=1e-9)
+    assert corners[2, :, 2].min() == pytest.approx(0.01 + 0.019, abs=1e-9)
+
+
+def test_a_palm_that_would_hit_the_object_is_backed_off():
+    # a tall box pinched 5 mm below its top: the palm, 19 mm behind the pads' centres, hits
+    # the top unless the gripper backs off along the approach
+    size = (0.04, 0.05, 0.10)
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.05])
+    web, vf = pinch_on_box(T, z=0.045 - 0.030)
+    (g,) = robot_grasps("x", web, vf, box_model(size), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
+    assert g.made
+    assert g.penetration_m <= 0.001 + 1e-12
+    assert g.adjustment["backoff_m"] > 0
+
+
+def test_too_wide_and_no_contact_are_reported_with_a_reason_never_invented():
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.025])
+    size = (0.04, 0.12, 0.05)
+    web, vf = pinch_on_box(T, half_y=0.06, z=0.01)
+    pj, tf = robot_grasps("x", web, vf, box_model(size), T, TABLE,
+                          approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
+    assert not pj.made and "opens 85 mm at most" in pj.reason and "120 mm" in pj.reason
+    assert tf.made and tf.opening_m == pytest.approx(0.12, abs=1e-9)
+    empty = web_of()
+    (f,) = robot_grasps("none", empty, VirtualFingers((), None, False), box_model(), T, TABLE,
+                        grippers=("parallel_jaw",))  # fmt: skip
+    assert not f.made and "does not touch" in f.reason
+    assert f.to_json() == {"gripper": "parallel_jaw", "made": False, "reason": f.reason,
+                           "warnings": []}  # fmt: skip
+    with pytest.raises(GrasptraceError, match="unknown gripper"):
+        robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("suction",))
+
+
+def test_a_thin_key_flat_on_the_table_cannot_be_grasped_across_its_thickness():
+    # pads 38 mm tall cannot reach a 3-mm key's edges from the side without going under the
+    # table: the reason says so
+    size = (0.03, 0.05, 0.003)
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.0015])
+    p1, p2 = [0, 0, 0.003], [0, 0, 0.0]
+    web = web_of(contact("thumb_dist", p1, [0, 0, 1]), contact("index_mid", p2, [0, 0, -1]))
+    vf = fingers_of((("thumb",), [0, 0, -1]), (("index",), [0, 0, 1]))
+    (g,) = robot_grasps("x", web, vf, box_model(size), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([1.0, 0.0, 0.0]))  # fmt: skip
+    assert not g.made and "table" in g.reason
+
+
+def test_volar_grasp_puts_the_palm_with_the_thumb_and_one_finger_group_opposes():
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web = web_of(
+        contact("palm", [0, -0.025, 0.04], [0, -1, 0]),
+        contact("thumb_dist", [0.01, -0.025, 0.04], [0, -1, 0]),
+        contact("index_dist", [0, 0.025, 0.04], [0, 1, 0]),
+        contact("middle_dist", [0.01, 0.025, 0.04], [0, 1, 0]),
+    )
+    vf = fingers_of((("palm",), [0, 1, 0]), (("thumb",), [0, 1, 0]),
+                    (("index", "middle"), [0, -1, 0]))  # fmt: skip
+    (g,) = robot_grasps("volar.cylindrical.type2", web, vf, box_model(), T, TABLE,
+                        grippers=("parallel_jaw",), approach_W=np.array([0, 1.0, 0]))  # fmt: skip
+    assert g.made, g
+    assert g.from_virtual_fingers == (("thumb", "palm"), ("index", "middle"))
+    # approach along the palm normal (+y) is along the closing axis: from above instead
+    assert any("from above" in w for w in g.warnings)
+    np.testing.assert_allclose(g.approach_object, [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(g.closing_axis_object, [0, -1, 0], atol=1e-12)
+
+
+def test_robot_config_checks():
+    with pytest.raises(ConfigError):
+        RobotConfig(friction=-1)
+    with pytest.raises(ConfigError):
+        RobotConfig(cone_edges=2)
+
+
+def test_closing_axis_angle_ignores_sign():
+    assert closing_axis_angle_deg([0, 1, 0], [0, -1, 0]) == pytest.approx(0.0)
+    assert closing_axis_angle_deg([0, 1, 0], [1, 1, 0]) == pytest.approx(45.0)
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+def test_plan_waypoints_follow_the_trajectory_composed_with_the_grasp():
+    T_OG = make_transform(rot_z(0.2)[:3, :3], [0.01, 0.0, 0.02])
+    t = np.linspace(1.0, 3.0, 201)
+    T_W_Os = np.repeat(np.eye(4)[None], t.size, axis=0)
+    T_W_Os[:, 2, 3] = 0.1 * (t - 1.0)  # lifted 20 cm
+    T_W_Os[:, :3, :3] = np.array([rot_z(a)[:3, :3] for a in 0.3 * (t - 1.0)])
+    after = T_W_Os[-1].copy()
+    after[2, 3] -= 0.001
+    plan = robot_plan(T_OG, 0.04, t, T_W_Os, after, gripper="parallel_jaw")
+    names = plan.names
+    assert names[:3] == ("pregrasp", "grasp", "lift") and names[-2:] == ("place", "retreat")
+    assert np.all(np.diff(plan.t) >= 0)
+    for n, tt, T in zip(names, plan.t, plan.T_W_G, strict=True):
+        if n in ("grasp", "lift", "transport"):
+            i = int(np.argmin(np.abs(t - tt)))
+            np.testing.assert_allclose(T, T_W_Os[i] @ T_OG, atol=1e-12)
+    # pre-grasp 10 cm back along the approach from the grasp
+    d = plan.T_W_G[1, :3, 3] - plan.T_W_G[0, :3, 3]
+    np.testing.assert_allclose(d, 0.10 * plan.T_W_G[1, :3, 2], atol=1e-12)
+    np.testing.assert_allclose(plan.T_W_G[-2], after @ T_OG, atol=1e-12)
+    # transport thinned to 20 Hz at most (the trajectory's last sample always kept)
+    tr = plan.t[np.array(names) == "transport"]
+    assert np.all(np.diff(tr[:-1]) >= 0.05 - 1e-9) and tr[-1] == t[-1]
+    assert plan.opening[0] == pytest.approx(0.06) and plan.opening[1] == 0.04
+    wp = plan.waypoints_json()
+    q = np.array(wp[1]["quaternion_xyzw"])
+    from scipy.spatial.transform import Rotation
+
+    np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), plan.T_W_G[1, :3, :3], atol=1e-12)
+    with pytest.raises(GrasptraceError):
+        robot_plan(T_OG, 0.04, t[:3], T_W_Os[:2], after)
+
+
+# --------------------------------------------------------------------------- Feix
+
+
+def test_every_leaf_has_a_feix_entry_in_code_and_docs():
+    assert set(FEIX) == set(LEAVES)
+    doc = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "feix.md").read_text()
+    for leaf, f in FEIX.items():
+        row = next((line for line in doc.splitlines() if line.startswith(f"| `{leaf}` |")), None)
+        assert row is not None, leaf
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert len(cells) == 4 and cells[3], leaf  # a line of reasoning
+        if f.number is None:
+            assert cells[1] == "—"
+        else:
+            assert cells[1] == f"{f.name} ({f.number})" and 1 <= f.number <= 33
+            assert cells[2] == f.opposition
+    assert feix_block("volar.cylindrical.type2")["name"] == "Small Diameter"
+    assert feix_block("nonvolar.composite.lateral_pinch")["name"] == "Lateral"
+    assert feix_block("nonvolar.composite.lateral_pinch")["opposition"] == "side"
+    assert feix_block("none")["id"] is None
+    with pytest.raises(GrasptraceError):
+        feix_block("volar.nothing")
+    assert re.search(r"Feix", doc)
