@@ -344,8 +344,9 @@ def box_surface_distances(
 
     Parameters
     ----------
-    points : (m, 3) float
-        Query points in frame X, metres (finite).
+    points : (m, 3) or (..., m, 3) float
+        Query points in frame X, metres (finite). A batch of point sets broadcasts against
+        the boxes' batch shape (e.g. points (c, 1, m, 3) against boxes (c, k)).
     R_X_B : (..., 3, 3) float
         Orientation of each box's axes in X (columns: the box's x, y, z axes).
     centre_X : (..., 3) float
@@ -363,7 +364,11 @@ def box_surface_distances(
     In the box's frame, with q = |p| - h per axis, the distance is |max(q, 0)| outside and
     max(q) inside: exact for every point (faces, edges and corners alike).
     """
-    p = _as_points(points)
+    p = np.asarray(points, dtype=float)
+    if p.ndim < 2 or p.shape[-1] != 3:
+        raise GeometryInputError(f"points must have shape (..., m, 3), found {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise GeometryInputError("points must be finite")
     R = np.asarray(R_X_B, dtype=float)
     c = np.asarray(centre_X, dtype=float)
     h = np.asarray(half_extents, dtype=float)

@@ -21,10 +21,13 @@ every box above the table plane, every pad face within 3 mm of the object.
 
 Quality (§8): friction 0.5; the antipodal test for two contacts; the Ferrari–Canny ε of the
 contacts' 8-sided friction-cone wrenches (torques over the bounding-sphere radius) from
-scipy's ConvexHull, 0 when not force closure. Each pad contact is a patch [ours: rubber pads
-deform into a patch of a few millimetres, a soft contact that resists twisting about the
-closing axis, which two hard point contacts cannot]: its centroid and the patch's extremes
-along x and z, at least ``RobotConfig.min_patch_half`` from the centroid.
+scipy's ConvexHull, 0 when not force closure. A pad's contact is the patch of object points
+on its face: the contact point is the patch's centroid. For ε with two pads each patch counts
+as its two ends along its longer extent on the face, at least ``RobotConfig.min_patch_half``
+from the centroid [ours: rubber pads deform into a patch of a few millimetres, a soft contact
+that resists twisting about the closing axis, which two hard point contacts cannot]; with
+three pads the centroids are point contacts (three non-collinear contacts with friction need
+no twist resistance).
 """
 
 from __future__ import annotations
@@ -55,9 +58,11 @@ __all__ = [
     "contact_wrenches",
     "epsilon_from_wrenches",
     "ferrari_canny_epsilon",
+    "gripper_box_frames",
     "gripper_boxes",
     "closing_axis_angle_deg",
     "robot_grasps",
+    "robot_grasps_from_hand",
     "robot_plan",
 ]
 
@@ -151,6 +156,25 @@ def _box_layout(spec: GripperSpec, opening) -> tuple[np.ndarray, np.ndarray, tup
 
 
 _CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+
+
+def gripper_box_frames(grasp: RobotGrasp) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The grasp's pads and palm as oriented boxes in the object frame.
+
+    Returns
+    -------
+    R_O_B : (k, 3, 3) float
+        Each box's axes in O (all G's axes).
+    centres_O : (k, 3) float
+        Box centres in O, m.
+    half_extents : (k, 3) float
+        m; pads first, the palm last (as :func:`gripper_boxes`).
+    """
+    spec = GRIPPERS[grasp.gripper]
+    centres, half, _ = _box_layout(spec, grasp.opening_m)
+    T = np.asarray(grasp.T_object_gripper, dtype=float)
+    R = np.broadcast_to(T[:3, :3], (half.shape[0], 3, 3)).copy()
+    return R, apply_transform(T, centres), half
 
 
 def gripper_boxes(grasp: RobotGrasp) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -305,6 +329,24 @@ class RobotConfig:
         Least half-size of a pad's contact patch, m [ours: 2 mm, a rubber pad's contact].
     patch_band : float
         Object points within this of a pad's face (beyond its gap) form its patch, m [ours].
+    start_margin : float
+        The pads start closing this far beyond the end of the object's material outward from
+        their side's contacts, m [ours: the fingers were there, so there is room].
+    material_gap : float
+        Object points along the closing axis closer than this are one run of material, m
+        [ours: 10 mm, about the room an 8-mm pad needs to enter a gap].
+    axis_tilts : tuple of float
+        Fractions of the way from the contacts' line to the axis the contact normals agree on
+        that the closing axis may be tilted [ours: a gripper's flat pads hold best along the
+        normals, the person's soft fingertips may sit off them].
+    max_axis_tilt_deg : float
+        No tilt when the two axes differ by more than this, degrees [ours].
+    max_quality_trials : int
+        Passing candidates of a three-finger grasp tried for force closure (each needs a
+        6-D convex hull), in order of least change [ours].
+    chunk : int
+        Candidates evaluated together; the search stops after the first chunk holding a
+        force-closure grasp (speed only, same answer).
     """
 
     friction: float = 0.5
@@ -316,6 +358,12 @@ class RobotConfig:
     backoffs: tuple[float, ...] = (0.0, 0.004, 0.008, 0.012, 0.016)
     min_patch_half: float = 0.002
     patch_band: float = 0.001
+    start_margin: float = 0.01
+    material_gap: float = 0.01
+    axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
+    max_axis_tilt_deg: float = 60.0
+    max_quality_trials: int = 3
+    chunk: int = 12
 
     def __post_init__(self) -> None:
         for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
@@ -359,8 +407,9 @@ class RobotGrasp:
         Members of the +y side (the thumb's) and of the opposing side (empty when the grasp
         had one virtual finger: the closing axis then is its force direction).
     adjustment : dict
-        ``rotation_deg`` about the closing axis, ``shift_m`` along it (from the contacts'
-        middle to the pads' middle), ``backoff_m`` along -approach.
+        ``rotation_deg`` about the closing axis, ``axis_tilt_deg`` (the closing axis turned
+        from the contacts' line toward the normals' axis), ``shift_m`` along it (from the
+        contacts' middle to the pads' middle), ``backoff_m`` along -approach.
     penetration_m : float
         Deepest object point inside a pad or the palm, m (>= 0).
     table_clearance_m : float or None
@@ -435,6 +484,13 @@ def _unit(v: np.ndarray) -> np.ndarray | None:
     return None if n < 1e-9 else v / n
 
 
+def _mean_direction(fingers: VirtualFingers, members) -> np.ndarray | None:
+    """Unit mean of the members' unit force directions (None when they cancel)."""
+    dirs = [fingers.direction_of(u) for u in members]
+    dirs = [d for d in dirs if d is not None]
+    return _unit(np.sum(dirs, axis=0)) if dirs else None
+
+
 def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
     """The two sides' members and contact points (W), per §8's mapping.
 
@@ -454,6 +510,15 @@ def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
     if plus is None:
         rest.sort(key=len, reverse=True)
         plus, rest = (rest[0], rest[1:]) if rest else (None, [])
+        if plus is not None and rest:
+            # [ours] No thumb and no palm (a hook): the two largest virtual fingers oppose
+            # only if they push against each other; fingers side by side pulling one way are
+            # one side, and the gripper squeezes across it (see _initial_frame).
+            d_plus, d_minus = _mean_direction(fingers, plus), _mean_direction(fingers, rest[0])
+            if d_plus is None or d_minus is None or float(d_plus @ d_minus) > 0.0:
+                members = set(plus).union(*rest)
+                plus, rest = tuple(u for u in fingers.units if u in members), []
+                notes.append("the virtual fingers do not oppose each other: one side")
     if not rest and plus is not None and palm is not None and thumb is not None and len(plus) > 1:
         # The thumb's virtual finger and the palm make everything: the palm opposes the rest.
         rest = [tuple(u for u in plus if u != "palm")]
@@ -471,54 +536,87 @@ def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
 
 @dataclass(frozen=True)
 class _Frame:
-    R_O_G0: np.ndarray  # (3, 3) before the adjustment
+    R_O_G0s: np.ndarray  # (A, 3, 3) mapped frames, one per closing-axis tilt
+    tilts_deg: np.ndarray  # (A,) how far each closing axis is from the contacts' line
     origin_O: np.ndarray  # contacts' middle in O
+    contact_y: np.ndarray  # (A, 2) y of the +y and -y sides' contact centroids; NaN: none
     sides: tuple[tuple[str, ...], tuple[str, ...]]
     warnings: tuple[str, ...]
 
 
-def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane):
-    """The mapped gripper frame in O, or a reason it cannot be had."""
+def _slerp(a: np.ndarray, b: np.ndarray, f: float) -> np.ndarray:
+    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+    if angle < 1e-12:
+        return a.copy()
+    return (math.sin((1 - f) * angle) * a + math.sin(f * angle) * b) / math.sin(angle)
+
+
+def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, config):
+    """The mapped gripper frames in O (one per closing-axis tilt), or a reason."""
     palm_touches = any(c.segment == "palm" for c in web.contacts)
     plus, minus, p_plus, p_minus, notes = _sides(web, fingers, palm_touches)
     warn = list(notes)
     if p_plus.shape[0] == 0:
         return f"no virtual finger touches the object (grasp {label_id!r})"
     c_plus = p_plus.mean(axis=0)
+    axes = []
+    c_minus = None
     if p_minus is not None and p_minus.shape[0]:
+        c_minus = p_minus.mean(axis=0)
         y = _unit(c_plus - p_minus.mean(axis=0))
         middle = 0.5 * (c_plus + p_minus.mean(axis=0))
         if y is None:
             return "the two sides' contacts coincide: no closing axis"
+        # [ours] The axis the object's surface normals at the two sides' contacts agree on:
+        # a gripper's flat pads hold best squeezing along it (antipodal), where the person's
+        # soft fingertips could sit a little off it. The adjustment may tilt toward it.
+        n_plus = _unit(np.mean([c.normal for c in web.contacts
+                                if (digit_of(c.segment) or "palm") in plus], axis=0))  # fmt: skip
+        n_minus = _unit(np.mean([c.normal for c in web.contacts
+                                 if (digit_of(c.segment) or "palm") in minus], axis=0))  # fmt: skip
+        y_n = None if n_plus is None or n_minus is None else _unit(n_plus - n_minus)
+        tilt = 0.0 if y_n is None else math.degrees(math.acos(float(np.clip(y @ y_n, -1, 1))))
+        if y_n is not None and 0.0 < tilt <= config.max_axis_tilt_deg:
+            axes = [(_slerp(y, y_n, f), f * tilt) for f in config.axis_tilts]
     else:
         # [ours] One virtual finger (a hook): the gripper squeezes along the direction it
         # pushed, across the object.
-        g = next(g for g in fingers.groups if tuple(g.members) == tuple(plus))
-        y = _unit(-np.asarray(g.direction, dtype=float))
+        d = _mean_direction(fingers, plus)
+        if d is None:
+            g = next((g for g in fingers.groups if tuple(g.members) == tuple(plus)), None)
+            d = None if g is None else _unit(np.asarray(g.direction, dtype=float))
+        y = None if d is None else -d
         middle = c_plus
         if y is None:
             return "a single virtual finger with no force direction: no closing axis"
         warn.append(
             f"one virtual finger ({', '.join(plus)}): the closing axis is its force direction"
         )
+    axes = axes or [(y, 0.0)]
+    down = np.array([0.0, 0.0, -1.0]) if table_plane is None else -np.asarray(table_plane.normal)
     if approach_W is None:
-        approach_W = (-np.asarray(table_plane.normal) if table_plane is not None
-                      else np.array([0.0, 0.0, -1.0]))  # fmt: skip
+        approach_W = down
         warn.append("no palm normal given: the approach is from above")
-    a = np.asarray(approach_W, dtype=float)
-    z = _unit(a - (a @ y) * y)
-    if z is None:
-        # The palm faces along the closing axis: approach from above instead.
-        a = np.array([0.0, 0.0, -1.0]) if table_plane is None else -np.asarray(table_plane.normal)
-        z = _unit(a - (a @ y) * y)
-        warn.append("the palm normal lies along the closing axis: the approach is from above")
-        if z is None:
-            z = _unit(np.cross(y, [1.0, 0.0, 0.0])) or _unit(np.cross(y, [0.0, 1.0, 0.0]))
-    x = np.cross(y, z)
+    frames, tilts, ys = [], [], []
     T_O_W = invert_transform(T_W_O)
-    R_O_G0 = T_O_W[:3, :3] @ np.column_stack([x, y, z])
-    return _Frame(R_O_G0, apply_transform(T_O_W, middle[None])[0], (tuple(plus), tuple(minus)),
-                  tuple(warn))  # fmt: skip
+    for y_k, tilt in axes:
+        a = np.asarray(approach_W, dtype=float)
+        z = _unit(a - (a @ y_k) * y_k)
+        if z is None:
+            # The palm faces along the closing axis: approach from above instead.
+            z = _unit(down - (down @ y_k) * y_k)
+            note = "the palm normal lies along the closing axis: the approach is from above"
+            if note not in warn:
+                warn.append(note)
+            if z is None:
+                z = _unit(np.cross(y_k, [1.0, 0.0, 0.0]))
+                z = z if z is not None else _unit(np.cross(y_k, [0.0, 1.0, 0.0]))
+        frames.append(T_O_W[:3, :3] @ np.column_stack([np.cross(y_k, z), y_k, z]))
+        tilts.append(tilt)
+        ys.append([(c_plus - middle) @ y_k,
+                   np.nan if c_minus is None else (c_minus - middle) @ y_k])  # fmt: skip
+    return _Frame(np.array(frames), np.array(tilts), apply_transform(T_O_W, middle[None])[0],
+                  np.array(ys), (tuple(plus), tuple(minus)), tuple(warn))  # fmt: skip
 
 
 def _rot_y(theta: np.ndarray) -> np.ndarray:
@@ -528,146 +626,272 @@ def _rot_y(theta: np.ndarray) -> np.ndarray:
     return R
 
 
+def _run_end(values: np.ndarray, start: float, gap: float, direction: int) -> float:
+    """Where the object's material ends going from ``start`` along ``direction`` (+1 / -1).
+
+    ``values``: the object points' coordinates along the closing axis near it. The run is the
+    chain of values from ``start`` onward whose consecutive gaps are at most ``gap``; its far
+    end is returned (``start`` itself when no material lies within ``gap`` beyond it).
+    """
+    v = np.sort(direction * (np.asarray(values, dtype=float) - start))
+    v = v[v >= -gap]
+    if v.size == 0 or v[0] > gap:
+        return start
+    steps = np.diff(v)
+    breaks = np.flatnonzero(steps > gap)
+    end = v[breaks[0]] if breaks.size else v[-1]
+    return start + direction * max(float(end), 0.0)
+
+
 def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, table_plane,
               config: RobotConfig):  # fmt: skip
-    """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure."""
-    P = np.asarray(model.points, dtype=float)
-    N = np.asarray(model.normals, dtype=float)
+    """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure.
+
+    Candidates (closing-axis tilt, rotation about it, back-off) are taken in order of least
+    change, in chunks, so that the search stops at the first chunk holding a passing, force
+    closure candidate.
+    """
+    P_all = np.asarray(model.points, dtype=float)
+    N_all = np.asarray(model.normals, dtype=float)
     th = np.radians(np.asarray(config.rotations_deg, dtype=float))
     bo = np.asarray(config.backoffs, dtype=float)
-    TH, BO = (a.ravel() for a in np.meshgrid(th, bo, indexing="ij"))
-    # The least change first: rotation in 5-degree units weighs like back-off in 4-mm units.
-    order = np.argsort(np.abs(np.degrees(TH)) / 5.0 + BO / 0.004, kind="stable")
-    TH, BO = TH[order], BO[order]
-    R = frame.R_O_G0 @ _rot_y(TH)  # (C, 3, 3) R_O_G per candidate
-    origin = frame.origin_O - BO[:, None] * R[:, :, 2]  # back off along -z
-    local = np.einsum("cji,cmj->cmi", R, P[None] - origin[:, None, :])  # (C, m, 3) in G
+    AX, TH, BO = (a.ravel() for a in np.meshgrid(np.arange(len(frame.tilts_deg)), th, bo,
+                                                 indexing="ij"))  # fmt: skip
+    # The least change first: 5 degrees of rotation weigh like 4 mm of back-off and like
+    # 20 degrees of tilt toward the normals' axis [ours: that tilt is what a gripper's flat
+    # pads want, not a departure from the person's grasp; it keeps the opposition].
+    cost = frame.tilts_deg[AX] / 20.0 + np.abs(np.degrees(TH)) / 5.0 + BO / 0.004
+    order = np.argsort(cost, kind="stable")
+    AX, TH, BO = AX[order], TH[order], BO[order]
+    R_all = frame.R_O_G0s[AX] @ _rot_y(TH)  # (C, 3, 3) R_O_G per candidate
+    origin_all = frame.origin_O - BO[:, None] * R_all[:, :, 2]  # back off along -z
+    # Only points the gripper can reach matter (its boxes lie within this of the origin).
+    reach = float(np.linalg.norm([max(spec.max_opening / 2 + 0.008, spec.palm_size[1] / 2),
+                                  spec.palm_size[0] / 2, -spec.palm_z[0]]))  # fmt: skip
+    near = np.linalg.norm(P_all - frame.origin_O, axis=1) <= reach + max(config.backoffs)
+    P, N = P_all[near], N_all[near]
+    if P.shape[0] == 0:
+        return RobotGraspFailure(spec.name, "no object point within the gripper's reach of the"
+                                 " contacts", frame.warnings)  # fmt: skip
     side = np.array([p.side for p in spec.pads])
     hx = np.array([p.size[0] / 2 for p in spec.pads])
     hz = np.array([p.size[2] / 2 for p in spec.pads])
     px = np.array([p.x for p in spec.pads])
-    foot = (np.abs(local[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
-        np.abs(local[:, None, :, 2]) <= hz[None, :, None]
-    )  # (C, k, m)
-    y = local[:, None, :, 1]
-    extreme = np.where(side[None, :, None] > 0, np.where(foot, y, -np.inf).max(axis=2)[..., None],
-                       np.where(foot, y, np.inf).min(axis=2)[..., None])[..., 0]  # fmt: skip
-    has = foot.any(axis=2)  # (C, k)
     plus_pads, minus_pads = side > 0, side < 0
-    y_plus = np.where(has[:, plus_pads], extreme[:, plus_pads], -np.inf).max(axis=1)
-    y_minus = np.where(has[:, minus_pads], extreme[:, minus_pads], np.inf).min(axis=1)
-    closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
-    w = np.where(closable, y_plus - y_minus, np.nan)
-    shift = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
-    fits = closable & (w <= spec.max_opening)
-    # Face gaps: each pad's face (at side·w/2 after the shift) to its nearest footprint point.
-    gaps = np.where(has, side[None] * (0.5 * (y_plus + y_minus))[:, None] + 0.5 * w[:, None]
-                    - side[None] * extreme, np.inf)  # fmt: skip
-    gaps = np.where(closable[:, None], np.abs(gaps), np.inf)
-    origin = origin + shift[:, None] * R[:, :, 1]
-    reasons: list[str] = []
-    if not closable.any():
+    # [ours] Each side's pads start a margin beyond the end of the object's material going
+    # outward from that side's contacts (the fingers were there, so there is room; a wrapped
+    # grasp's contact centroid lies inside the object) and close until they meet the object.
+    # With one virtual finger the opposing pads start beyond the material on the far side.
+    y_c = frame.contact_y  # (A, 2)
+    col_x = float(np.max(np.abs(px) + hx))
+    col_z = float(hz.max() + max(config.backoffs))
+    ends = np.empty((len(frame.tilts_deg), 2))
+    for a in range(len(frame.tilts_deg)):  # at most len(axis_tilts) closing axes
+        loc = (P - frame.origin_O) @ frame.R_O_G0s[a]
+        col = (np.abs(loc[:, 0]) <= col_x) & (np.abs(loc[:, 2]) <= col_z)
+        ends[a, 0] = _run_end(loc[col, 1], y_c[a, 0], config.material_gap, +1)
+        far = y_c[a, 0] if np.isnan(y_c[a, 1]) else y_c[a, 1]
+        ends[a, 1] = _run_end(loc[col, 1], far, config.material_gap, -1)
+    lo, hi = P_all.min(axis=0), P_all.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = float(np.linalg.norm(P_all - centre, axis=1).max())
+    stats = {"closable": 0, "fits": 0, "w_min": np.inf, "pen_min": np.inf, "clear_max": -np.inf,
+             "gap_min": np.inf, "ok_pen": 0, "ok_table": 0, "ok_gap": 0}  # fmt: skip
+    fallback = None
+    trials_left = config.max_quality_trials
+    chunk = config.chunk
+    for c_lo in range(0, AX.size, chunk):
+        cs = np.arange(c_lo, min(AX.size, c_lo + chunk))
+        R, origin = R_all[cs], origin_all[cs]
+        local = np.einsum("cji,cmj->cmi", R, P[None] - origin[:, None, :])  # (c, m, 3) in G
+        foot = (np.abs(local[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
+            np.abs(local[:, None, :, 2]) <= hz[None, :, None]
+        )  # (c, k, m)
+        y = local[:, None, :, 1]
+        start = np.where(side[None, :] > 0, ends[AX[cs], 0, None] + config.start_margin,
+                         ends[AX[cs], 1, None] - config.start_margin)  # fmt: skip
+        inner = foot & (side[None, :, None] * (y - start[..., None]) <= 0.0)
+        extreme = np.where(side[None, :] > 0, np.where(inner, y, -np.inf).max(axis=2),
+                           np.where(inner, y, np.inf).min(axis=2))  # fmt: skip
+        has = inner.any(axis=2)  # (c, k)
+        y_plus = np.where(has[:, plus_pads], extreme[:, plus_pads], -np.inf).max(axis=1)
+        y_minus = np.where(has[:, minus_pads], extreme[:, minus_pads], np.inf).min(axis=1)
+        closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
+        w = np.where(closable, y_plus - y_minus, np.nan)
+        shift = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
+        fits = closable & (w <= spec.max_opening)
+        stats["closable"] += int(closable.sum())
+        stats["fits"] += int(fits.sum())
+        if closable.any():
+            stats["w_min"] = min(stats["w_min"], float(np.nanmin(w)))
+        if not fits.any():
+            continue
+        # Face gaps: each pad's face (y_plus or y_minus) to its nearest footprint point.
+        face = np.where(closable[:, None], np.where(side[None, :] > 0, y_plus[:, None],
+                                                    y_minus[:, None]), 0.0)  # fmt: skip
+        gaps = np.where(has & closable[:, None], np.abs(face - np.where(has, extreme, face)),
+                        np.inf)  # fmt: skip
+        origin = origin + shift[:, None] * R[:, :, 1]
+        idx = np.flatnonzero(fits)
+        centres_G, half, _ = _box_layout(spec, w[idx])  # (f, k+1, 3) in the shifted G
+        lg = local[idx] - np.stack([np.zeros(idx.size), shift[idx], np.zeros(idx.size)],
+                                   axis=-1)[:, None, :]  # fmt: skip
+        # Penetration: exact point-to-box distances, in G (the boxes are G-aligned), of the
+        # points inside some box (a cheap test first: the others cannot penetrate).
+        inside = np.all(np.abs(lg[:, None, :, :] - centres_G[:, :, None, :])
+                        <= half[None, :, None, :], axis=-1).any(axis=1)  # fmt: skip
+        ci, mi = np.nonzero(inside)
+        pen = np.zeros(idx.size)
+        if ci.size:
+            d = box_surface_distances(lg[ci, mi][:, None, None, :], np.eye(3), centres_G[ci],
+                                      np.broadcast_to(half, centres_G[ci].shape))  # fmt: skip
+            np.maximum.at(pen, ci, np.maximum(-d.min(axis=(1, 2)), 0.0))
+        if table_plane is not None:
+            corners_G = centres_G[:, :, None, :] + _CORNER_SIGNS[None, None] * half[None, :, None]
+            R_W_G = T_W_O[:3, :3] @ R[idx]
+            o_W = apply_transform(T_W_O, origin[idx])
+            corners_W = np.einsum("cij,cknj->ckni", R_W_G, corners_G) + o_W[:, None, None, :]
+            clearance = table_plane.heights(corners_W).min(axis=(1, 2))
+        else:
+            clearance = np.full(idx.size, np.inf)
+        worst_gap = gaps[idx].max(axis=1)
+        ok_pen = pen <= config.max_penetration
+        ok_table = clearance >= 0.0
+        ok_gap = worst_gap <= config.max_face_gap
+        ok = ok_pen & ok_table & ok_gap
+        stats["pen_min"] = min(stats["pen_min"], float(pen.min()))
+        stats["clear_max"] = max(stats["clear_max"], float(clearance.max()))
+        stats["gap_min"] = min(stats["gap_min"], float(worst_gap.min()))
+        stats["ok_pen"] += int(ok_pen.sum())
+        stats["ok_table"] += int(ok_table.sum())
+        stats["ok_gap"] += int(ok_gap.sum())
+        if not ok.any():
+            continue
+        good = idx[ok]  # passing candidates of the chunk, least change first
+        lgood = lg[ok]
+        # Contact patches: footprint points within each pad's gap plus the band of its face.
+        depth = side[None, :, None] * lgood[:, None, :, 1] - 0.5 * w[good][:, None, None]
+        sel = inner[good] & (depth >= -(gaps[good][..., None] + config.patch_band))
+        selw = sel.astype(float)  # (g, k, m)
+        cen_G = (selw @ lgood) / np.maximum(sel.sum(axis=2), 1)[..., None]  # (g, k, 3)
+        # normals summed in O (one matrix product), then turned into each candidate's G
+        nsum = np.einsum("gji,gkj->gki", R[good], selw @ N)
+        nlen = np.linalg.norm(nsum, axis=-1, keepdims=True)
+        toward = -side[None, :, None] * np.array([0.0, 1.0, 0.0])
+        nrm_G = np.where(nlen > 1e-9, nsum / np.where(nlen > 1e-9, nlen, 1.0), toward)
+
+        def result(j, closure, eps, good=good, idx=idx, ok=ok, R=R, origin=origin, w=w,
+                   shift=shift, gaps=gaps, cs=cs, cen_G=cen_G, nrm_G=nrm_G, pen=pen,
+                   clearance=clearance):  # fmt: skip
+            c = int(good[j])
+            jj = int(np.flatnonzero(ok)[j])
+            g = int(cs[c])
+            return _grasp_result(spec, frame, R[c], origin[c], float(w[c]), cen_G[j], nrm_G[j],
+                                 closure, eps, float(TH[g]), float(frame.tilts_deg[AX[g]]),
+                                 float(shift[c]), float(BO[g]), float(pen[jj]),
+                                 None if table_plane is None else float(clearance[jj]),
+                                 gaps[c], config)  # fmt: skip
+
+        if len(spec.pads) == 2:
+            # [ours] The first passing candidate that is antipodal (a lab wants a grasp that
+            # holds), else the least change; the antipodal test is cheap for all of them.
+            dvec = cen_G[:, 1] - cen_G[:, 0]
+            dlen = np.linalg.norm(dvec, axis=1)
+            dvec = dvec / np.where(dlen > 0, dlen, 1.0)[:, None]
+            cos_max = math.cos(math.atan(config.friction))
+            anti = (np.sum(dvec * -nrm_G[:, 0], axis=1) >= cos_max) & (
+                np.sum(dvec * nrm_G[:, 1], axis=1) >= cos_max) & (dlen > 0)  # fmt: skip
+            if anti.any():
+                j = int(np.flatnonzero(anti)[0])
+                c = int(good[j])
+                Rg, og = R[c], origin[c]
+                patch = []
+                for k in range(2):
+                    # Each patch as the two ends of its longer extent on the face (at least
+                    # min_patch_half from the centroid): a soft contact resisting twist.
+                    q = lgood[j][sel[j, k]]
+                    ext = 0.5 * np.ptp(q, axis=0) if q.size else np.zeros(3)
+                    axis = 0 if ext[0] >= ext[2] else 2
+                    off = np.zeros(3)
+                    off[axis] = max(float(ext[axis]), config.min_patch_half)
+                    patch.append(cen_G[j, k] + np.array([off, -off]))
+                eps = ferrari_canny_epsilon(np.concatenate(patch) @ Rg.T + og,
+                                            np.repeat(nrm_G[j] @ Rg.T, 2, axis=0), centre,
+                                            radius, friction=config.friction,
+                                            edges=config.cone_edges)  # fmt: skip
+                return result(j, True, eps)
+            if fallback is None:
+                fallback = result(0, False, 0.0)
+            continue
+        # Three or more pads: point contacts at the patches' centroids; ε decides.
+        for j in range(min(trials_left, good.size)):
+            c = int(good[j])
+            Rg, og = R[c], origin[c]
+            eps = ferrari_canny_epsilon(cen_G[j] @ Rg.T + og, nrm_G[j] @ Rg.T, centre, radius,
+                                        friction=config.friction,
+                                        edges=config.cone_edges)  # fmt: skip
+            if eps > 0.0:
+                return result(j, True, eps)
+            if fallback is None:
+                fallback = result(j, False, 0.0)
+        trials_left -= min(trials_left, good.size)
+        if trials_left <= 0 and fallback is not None:
+            break
+    if fallback is not None:
+        return fallback
+    if not stats["closable"]:
         return RobotGraspFailure(spec.name, "the object does not lie between the pads on both"
                                  " sides at any adjusted pose", frame.warnings)  # fmt: skip
-    if not fits.any():
+    if not stats["fits"]:
         return RobotGraspFailure(
             spec.name,
-            f"the object is {np.nanmin(w) * 1000:.0f} mm wide along the closing axis at the"
+            f"the object is {stats['w_min'] * 1000:.0f} mm wide along the closing axis at the"
             f" contacts; the gripper opens {spec.max_opening * 1000:.0f} mm at most",
             frame.warnings,
         )
-    idx = np.flatnonzero(fits)
-    centres_G, half, _ = _box_layout(spec, w[idx])  # (c, k+1, 3)
-    Rc = R[idx]
-    centres_O = origin[idx, None, :] + np.einsum("cij,ckj->cki", Rc, centres_G)
-    Rb = np.broadcast_to(Rc[:, None], centres_O.shape + (3,))
-    hb = np.broadcast_to(half, centres_O.shape)
-    d = box_surface_distances(P, Rb, centres_O, hb)  # (c, k+1, m)
-    pen = np.maximum(-d.min(axis=(1, 2)), 0.0)
+    parts = [f"least penetration {stats['pen_min'] * 1000:.1f} mm (at most"
+             f" {config.max_penetration * 1000:.0f} mm)"]  # fmt: skip
     if table_plane is not None:
-        corners = centres_O[:, :, None, :] + np.einsum(
-            "cij,knj->ckni", Rc, _CORNER_SIGNS[None] * half[:, None, :]
-        )
-        corners_W = apply_transform(T_W_O, corners.reshape(-1, 3)).reshape(corners.shape)
-        clearance = table_plane.heights(corners_W).min(axis=(1, 2))
-    else:
-        clearance = np.full(idx.size, np.inf)
-    ok_pen = pen <= config.max_penetration
-    ok_table = clearance >= 0.0
-    ok_gap = gaps[idx].max(axis=1) <= config.max_face_gap
-    ok = ok_pen & ok_table & ok_gap
-    if not ok.any():
-        parts = [f"least penetration {pen.min() * 1000:.1f} mm (at most"
-                 f" {config.max_penetration * 1000:.0f} mm)"]  # fmt: skip
-        if table_plane is not None:
-            parts.append(f"highest table clearance {clearance.max() * 1000:.1f} mm")
-        parts.append(f"least largest face gap {gaps[idx].max(axis=1).min() * 1000:.1f} mm"
-                     f" (at most {config.max_face_gap * 1000:.0f} mm)")  # fmt: skip
-        reasons.append(
-            f"no adjustment within ±{max(abs(v) for v in config.rotations_deg):.0f}° about and"
-            f" {max(config.backoffs) * 1000:.0f} mm back from the mapped pose passes: "
-            + ", ".join(parts)
-            + f"; {int(ok_pen.sum())} of {idx.size} candidates pass the penetration check,"
-            f" {int(ok_table.sum())} the table, {int(ok_gap.sum())} the face gaps"
-        )
-        return RobotGraspFailure(spec.name, reasons[0], frame.warnings)
-    j = int(np.flatnonzero(ok)[0])  # the least change (candidates are in that order)
-    c = int(idx[j])
-    Rg, og, wg = R[c], origin[c], float(w[c])
+        parts.append(f"highest table clearance {stats['clear_max'] * 1000:.1f} mm")
+    parts.append(f"least largest face gap {stats['gap_min'] * 1000:.1f} mm"
+                 f" (at most {config.max_face_gap * 1000:.0f} mm)")  # fmt: skip
+    reason = (
+        f"no adjustment within ±{max(abs(v) for v in config.rotations_deg):.0f}° about and"
+        f" {max(config.backoffs) * 1000:.0f} mm back from the mapped pose passes: "
+        + ", ".join(parts)
+        + f"; {stats['ok_pen']} of {stats['fits']} candidates pass the penetration check,"
+        f" {stats['ok_table']} the table, {stats['ok_gap']} the face gaps"
+    )
+    return RobotGraspFailure(spec.name, reason, frame.warnings)
+
+
+def _grasp_result(spec, frame, Rg, og, wg, cen_G, nrm_G, closure, eps, theta, tilt, shift,
+                  backoff, pen, clearance, gaps, config) -> RobotGrasp:  # fmt: skip
     T_O_G = np.eye(4)
     T_O_G[:3, :3], T_O_G[:3, 3] = Rg, og
-    # Contact patches: footprint points within the gap plus the band of each pad's face.
-    lg = local[c] - np.array([0.0, shift[c], 0.0])
-    pts, nrm, patch_pts, patch_nrm = [], [], [], []
-    for k, pad in enumerate(spec.pads):
-        depth = pad.side * lg[:, 1] - wg / 2  # <= 0 between the pads
-        sel = foot[c, k] & (depth >= -(gaps[c, k] + config.patch_band))
-        q = lg[sel]
-        n_mean = _unit(N[sel].mean(axis=0)) if sel.any() else None
-        if n_mean is None:
-            n_mean = -pad.side * Rg[:, 1]
-        centroid = q.mean(axis=0)
-        ext = np.maximum(0.5 * np.ptp(q, axis=0), config.min_patch_half)
-        ring = centroid + np.array([[ext[0], 0, 0], [-ext[0], 0, 0], [0, 0, ext[2]],
-                                    [0, 0, -ext[2]]])  # fmt: skip
-        pts.append(centroid @ Rg.T + og)
-        nrm.append(n_mean)
-        patch_pts.append(ring @ Rg.T + og)
-        patch_nrm.append(np.repeat(n_mean[None], 4, axis=0))
-    pts, nrm = np.array(pts), np.array(nrm)
-    lo, hi = P.min(axis=0), P.max(axis=0)
-    centre = 0.5 * (lo + hi)
-    radius = float(np.linalg.norm(P - centre, axis=1).max())
-    eps = ferrari_canny_epsilon(np.concatenate(patch_pts), np.concatenate(patch_nrm), centre,
-                                radius, friction=config.friction,
-                                edges=config.cone_edges)  # fmt: skip
-    if len(spec.pads) == 2:
-        closure = antipodal(pts[0], nrm[0], pts[1], nrm[1], friction=config.friction)
-    else:
-        closure = eps > 0.0
     warn = list(frame.warnings)
     if not closure:
-        eps = 0.0
         warn.append(f"{spec.name}: not force closure at friction {config.friction:g}")
     return RobotGrasp(
         gripper=spec.name,
         T_object_gripper=T_O_G,
         opening_m=wg,
-        contacts_object=pts,
-        normals_object=nrm,
+        contacts_object=cen_G @ Rg.T + og,
+        normals_object=nrm_G @ Rg.T,
         closing_axis_object=Rg[:, 1].copy(),
         approach_object=Rg[:, 2].copy(),
         force_closure=bool(closure),
-        epsilon=float(eps),
+        epsilon=float(eps) if closure else 0.0,
         from_virtual_fingers=frame.sides,
         adjustment={
-            "rotation_deg": float(np.degrees(TH[c])),
-            "shift_m": float(shift[c]),
-            "backoff_m": float(BO[c]),
+            "rotation_deg": math.degrees(theta),
+            "axis_tilt_deg": tilt,
+            "shift_m": shift,
+            "backoff_m": backoff,
         },  # fmt: skip
-        penetration_m=float(pen[j]),
-        table_clearance_m=None if table_plane is None else float(clearance[j]),
-        face_gaps_m=gaps[c].copy(),
+        penetration_m=pen,
+        table_clearance_m=clearance,
+        face_gaps_m=np.asarray(gaps, dtype=float).copy(),
         warnings=tuple(warn),
     )
 
@@ -716,11 +940,51 @@ def robot_grasps(label, web: ContactWeb, fingers: VirtualFingers, model: Oriente
     if not fingers.groups:
         return tuple(RobotGraspFailure(g, "the grasp has no virtual fingers") for g in grippers)
     frame = _initial_frame(label_id, web, fingers, np.asarray(T_W_O, float), approach_W,
-                           table_plane)  # fmt: skip
+                           table_plane, config)  # fmt: skip
     if isinstance(frame, str):
         return tuple(RobotGraspFailure(g, frame) for g in grippers)
     return tuple(_make_one(GRIPPERS[g], frame, model, T_W_O, table_plane, config)
                  for g in grippers)  # fmt: skip
+
+
+def robot_grasps_from_hand(segments_W, T_W_H: np.ndarray, label, model: OrientedPoints,
+                           T_W_O: np.ndarray, table_plane=None, *,
+                           tolerance: float = 0.01,
+                           grippers: tuple[str, ...] = ("parallel_jaw", "three_finger"),
+                           config: RobotConfig | None = None):  # fmt: skip
+    """Robot grasps of a hand pose: contact web, virtual fingers, then :func:`robot_grasps`.
+
+    The simulator's truth and the benchmark use it on the true hand, so that the robot grasp
+    made from the measured hand can be compared with the one the true hand gives.
+
+    Parameters
+    ----------
+    segments_W : HandSegments
+        One frame of the hand's segments in W.
+    T_W_H : (4, 4) float
+        The hand's pose (its palm faces -z of H: the approach).
+    label : GraspLabel or str
+    model : OrientedPoints
+        Object points in O.
+    T_W_O : (4, 4) float
+    table_plane : TablePlane, optional
+    tolerance : float
+        Contact tolerance, m [paper: 1 cm].
+    """
+    from grasptrace.contacts import contact_web
+    from grasptrace.fingers import virtual_fingers
+
+    T_W_O = np.asarray(T_W_O, dtype=float)
+    obj_W = OrientedPoints(
+        points=apply_transform(T_W_O, model.points),
+        normals=np.asarray(model.normals) @ T_W_O[:3, :3].T,
+        spacing=model.spacing,
+    )
+    web = contact_web(segments_W, obj_W, tolerance)
+    vf = virtual_fingers(web)
+    palm_normal = -np.asarray(T_W_H, dtype=float)[:3, 2]
+    return robot_grasps(label, web, vf, model, T_W_O, table_plane, grippers=grippers,
+                        approach_W=palm_normal, config=config)  # fmt: skip
 
 
 # --------------------------------------------------------------------------- the plan

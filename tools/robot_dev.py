@@ -1,0 +1,85 @@
+"""Tuning scratch for robot grasps (issue 18): capture Pass-2 inputs once, re-run quickly.
+
+Run:  PYTHONPATH=src .venv/bin/python tools/robot_dev.py --work DIR --cache FILE.pkl
+The first run analyzes every bundle in DIR and pickles the arguments robot_grasps received
+(with the truth needed to judge them); later runs re-make the robot grasps from the pickle
+with the current robot.py and print bench/bench_robot.py's summary. Tuning seeds only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import pickle
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
+import bench_robot as B  # noqa: E402
+
+from grasptrace import robot  # noqa: E402
+from grasptrace.io import load_recording  # noqa: E402
+
+
+def capture(work: pathlib.Path) -> list:
+    out = []
+    for path in sorted(p for p in work.iterdir() if (p / "recording.toml").exists()):
+        calls: list = []
+
+        def spy(*args, calls=calls, original=B._original, **kwargs):
+            calls.append((args, kwargs))
+            return original(*args, **kwargs)
+
+        B.pipeline.robot_grasps = spy
+        rec = load_recording(path)
+        an = B.pipeline.analyze(rec)
+        out.append(
+            {
+                "path": path,
+                "subtasks": [(s.grasp_time, s.T_before, s.object_name) for s in an.subtasks],
+                "calls": calls,
+            }
+        )
+        print(path.name, len(calls), file=sys.stderr)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--work", required=True)
+    ap.add_argument("--cache", required=True)
+    args = ap.parse_args()
+    cache = pathlib.Path(args.cache)
+    if not cache.exists():
+        cache.write_bytes(pickle.dumps(capture(pathlib.Path(args.work))))
+    data = pickle.loads(cache.read_bytes())
+    results = []
+    for item in data:
+        # Re-make the measured grasps with the current code, then evaluate as the bench does.
+        times, made = [], []
+        for a, k in item["calls"]:
+            t0, w0 = time.process_time(), time.perf_counter()
+            made.append(robot.robot_grasps(*a, **{**k, "config": robot.RobotConfig()}))
+            times.append((time.process_time() - t0, time.perf_counter() - w0))
+        it = iter(made)
+        subtasks = []
+        for gt, T, name in item["subtasks"]:
+            g = next(it) if T is not None and len(made) else ()
+            subtasks.append(
+                type(
+                    "S",
+                    (),
+                    {"grasp_time": gt, "T_before": T, "object_name": name, "robot_grasps": g},
+                )
+            )
+        fake = type("A", (), {"subtasks": subtasks})
+        B.pipeline.analyze = lambda rec, fake=fake: fake
+        res = B.evaluate(item["path"])
+        res["times"] = times
+        results.append(res)
+    print("\n".join(B.summarize(results)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
