@@ -28,6 +28,7 @@ import numpy as np
 
 from grasptrace.contacts import ContactWeb, contact_on_side, digit_of, digits_touching, touches
 from grasptrace.errors import ConfigError, GrasptraceError, OutputError
+from grasptrace.feix import FEIX, feix_block
 from grasptrace.fingers import VirtualFingers
 from grasptrace.hand import HandSegments
 
@@ -560,7 +561,8 @@ def grasp_block(web: ContactWeb, vf: VirtualFingers, label: GraspLabel) -> dict:
     -------
     dict
         ``id``, ``class``, ``name``, ``decision_path``, ``contacts``, ``n0``, ``n1``,
-        ``virtual_fingers``, ``grasp_cohesive_index`` and ``warnings``; plain Python types.
+        ``virtual_fingers``, ``grasp_cohesive_index``, ``feix`` and ``warnings``; plain Python
+        types.
 
     Raises
     ------
@@ -568,6 +570,8 @@ def grasp_block(web: ContactWeb, vf: VirtualFingers, label: GraspLabel) -> dict:
         If a number is NaN or infinite (strict JSON).
     """
     block = {**label.to_json(), **web.to_json(), **vf.to_json()}
+    # The nearest Feix GRASP type of the leaf (analysis.md §8; table in grasptrace.feix).
+    block["feix"] = feix_block(label.id) if label.id in FEIX else None
     block["warnings"] = [*web.warnings, *vf.warnings, *label.warnings]
     try:
         json.dumps(block, allow_nan=False)
