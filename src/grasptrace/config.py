@@ -25,6 +25,7 @@ from grasptrace.fingers import FingersConfig
 from grasptrace.profiles import ProfilesConfig
 from grasptrace.registration import RegistrationConfig
 from grasptrace.repetition import RepetitionConfig
+from grasptrace.robot import RobotConfig
 from grasptrace.search import SearchConfig
 from grasptrace.segmentation import SegmentationConfig
 from grasptrace.taxonomy import TaxonomyConfig
@@ -120,6 +121,7 @@ class Config:
     fingers: FingersConfig = field(default_factory=FingersConfig)
     taxonomy: TaxonomyConfig = field(default_factory=TaxonomyConfig)
     repetition: RepetitionConfig = field(default_factory=RepetitionConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
 
 
 def _plain(value: Any) -> Any:
