@@ -36,6 +36,7 @@ from grasptrace.profiles import Profiles, compute_profiles
 from grasptrace.proximity import segment_surface_distances
 from grasptrace.registration import localize_best, register
 from grasptrace.repetition import detect_repetition
+from grasptrace.robot import robot_grasps
 from grasptrace.search import reorient
 from grasptrace.segmentation import Segmentation, segment
 from grasptrace.surface import OrientedPoints, oriented_points_from_mesh
@@ -78,6 +79,7 @@ class SubtaskResult:
     after_localization: dict | None
     repetitive: tuple[dict, ...]
     track_error: dict | None = None
+    robot_grasps: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -309,11 +311,13 @@ def _object_before(st, track: HandTrack, recording: Recording, scene: _Scene, co
 
 
 def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.ndarray,
-           config: Config, sw: list, touched: bool = False):  # fmt: skip
-    """Pass 2 at the grasp frame: (grasp block, T_W_correction, contact web or None).
+           config: Config, sw: list, touched: bool = False, plane=None):  # fmt: skip
+    """Pass 2 at the grasp frame: (grasp block, T_W_correction, contact web or None, robot
+    grasps).
 
     ``touched``: the object was fitted to the points that vanished over a taken region (it
-    moved), so the hand touched it (see :func:`grasptrace.search.reorient`)."""
+    moved), so the hand touched it (see :func:`grasptrace.search.reorient`). ``plane``: the
+    table, which the robot grasps (analysis.md §8) must stay above."""
     k = st.grasp_frame_index
     grasp: dict = {"id": "none", "class": None, "name": "no grasp", "contacts": []}
     obj_W = _world_points(model, T_before)
@@ -326,7 +330,7 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
             f"subtask {st.index}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
             f" {nearest * 100:.1f} cm from {name!r}: grasp 'none'"
         )
-        return grasp, np.eye(4), None
+        return grasp, np.eye(4), None, ()
     T_corr = np.eye(4)
     reo = None
     if config.grasp.reorient:
@@ -371,7 +375,14 @@ def _grasp(st, track: HandTrack, model: OrientedPoints, name: str, T_before: np.
             "pivot_W": [float(x) for x in pivot],
             "T_world_correction": [[float(v) for v in row] for row in T_corr],
         }
-    return grasp, T_corr, web
+    # analysis.md §8: the robot grasps from the virtual fingers; the approach is the palm's
+    # normal (-z of H, hand-model.md) of the corrected hand.
+    palm_normal = -(T_corr @ track.T_W_Hs[k])[:3, 2]
+    if not np.isfinite(palm_normal).all():
+        palm_normal = None
+    robot = robot_grasps(label, web, vf, model, T_before, plane, config=config.robot,
+                         approach_W=palm_normal)  # fmt: skip
+    return grasp, T_corr, web, robot
 
 
 def _track_error(obj, track: HandTrack, motion: ObjectMotion) -> dict | None:
@@ -463,10 +474,11 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         lap("localization")
         # ---- Pass 2: the grasp
         grasp, T_corr, web = {"id": "none", "class": None, "name": "no grasp"}, np.eye(4), None
+        robot = ()
         if T_before is not None:
             touched = bool(loc_report and loc_report.get("from_taken_region"))
-            grasp, T_corr, web = _grasp(
-                st, track, scene.models[name], name, T_before, config, sw, touched
+            grasp, T_corr, web, robot = _grasp(
+                st, track, scene.models[name], name, T_before, config, sw, touched, scene.plane
             )
         lap("grasp")
         # ---- Pass 3: propagate the correction, move the object with the hand
@@ -511,6 +523,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 after_localization=None,
                 repetitive=(),
                 track_error=None if motion is None else _track_error(obj, track, motion),
+                robot_grasps=tuple(robot),
             )
         )
         warnings += sw
