@@ -99,6 +99,8 @@ def task_document(analysis) -> dict:
                 "grasp": r.grasp,
                 "motion": motion,
                 "repetitive": list(r.repetitive),
+                # analysis.md §8: one entry per gripper, made or with the reason it is not.
+                "robot_grasps": [g.to_json() for g in r.robot_grasps],
             }
         )
     return {
