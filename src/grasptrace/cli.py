@@ -140,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     # and sets func to a function of the parsed arguments returning an exit code.
     import importlib
 
-    for name in ("grasptrace.importers", "grasptrace.report", "grasptrace.batch"):
+    for name in ("grasptrace.importers", "grasptrace.report", "grasptrace.batch",
+                 "grasptrace.export"):  # fmt: skip
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
