@@ -661,6 +661,23 @@ def _render(scene: Scene, poses: dict, intr, T_W_C, rng, cfg, noise, dropout) ->
     )
 
 
+def _true_robot_grasps(model: HandModel, m, i0: int, sub, build) -> list[dict]:
+    """analysis.md §8's robot grasps from the true hand and object at the grasp (truth.json)."""
+    from grasptrace.elevation import TablePlane
+    from grasptrace.robot import robot_grasps_from_hand
+    from grasptrace.surface import oriented_points_from_mesh
+
+    shape = next(o.shape for o in build.scene0.objects if o.shape.name == sub.object)
+    T_W_P = np.eye(4)
+    T_W_P[2, 3] = S.TABLE_HEIGHT
+    table = TablePlane(np.array([0.0, 0.0, 1.0]), S.TABLE_HEIGHT, np.zeros(0, bool), 0.0, T_W_P)
+    seg = G.hand_segments_W(model, m.glove[i0], m.T_W_H[i0])
+    points = oriented_points_from_mesh(shape.mesh)
+    grasps = robot_grasps_from_hand(seg, m.T_W_H[i0], sub.leaf, points,
+                                    m.object_poses[sub.object][i0], table)  # fmt: skip
+    return [g.to_json() for g in grasps]
+
+
 def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: SimulationConfig, seed: int):
     m = build.motion
     model = build.model
@@ -765,6 +782,7 @@ def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: Simulatio
             "motion": {"dominant": _dominant_motion(sub), "trajectory_file": file},
         }
         if geom is not None:
+            entry["robot_grasps"] = _true_robot_grasps(model, m, i0, sub, build)
             entry["touching_segments"] = list(geom.touching_names())
             entry["segment_distances_m"] = dict(
                 zip(G.SEGMENT_NAMES, geom.distance.round(6).tolist(), strict=True)
