@@ -32,6 +32,7 @@ BENCHES: dict[str, tuple[list[str], list[str]]] = {
     "long": ([], ["--minutes", "5"]),
     "end_to_end": ([], ["--runs", "1"]),
     "accuracy": ([], ["--n", "4", "--leaf-n", "1", "--paper-n", "1", "--screw-n", "1"]),
+    "robot": (["--leaf-n", "3"], ["--leaf-n", "1"]),
 }
 
 
