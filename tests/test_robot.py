@@ -47,8 +47,14 @@ def web_of(*contacts) -> ContactWeb:
 
 
 def fingers_of(*groups) -> VirtualFingers:
+    units = tuple(u for m, _ in groups for u in m)
+    dirs = np.array([np.asarray(d, float) / np.linalg.norm(d) for m, d in groups for _ in m])
     return VirtualFingers(
-        tuple(VirtualFinger(tuple(m), 1.0, np.asarray(d, float)) for m, d in groups), 1.0, True
+        tuple(VirtualFinger(tuple(m), 1.0, np.asarray(d, float)) for m, d in groups),
+        1.0,
+        True,
+        units,
+        dirs,
     )
 
 
@@ -348,3 +354,29 @@ def test_every_leaf_has_a_feix_entry_in_code_and_docs():
     with pytest.raises(GrasptraceError):
         feix_block("volar.nothing")
     assert re.search(r"Feix", doc)
+
+
+def test_a_hook_under_a_handle_is_squeezed_across_the_handle_with_a_pad_in_the_gap():
+    # A handle (20 mm thick) 30 mm above a body: two finger groups side by side pull up on
+    # its underside. They do not oppose, so they are one side; the gripper squeezes along
+    # their force direction, one pad entering the gap under the handle.
+    handle = trimesh.creation.box((0.12, 0.03, 0.02))
+    handle.apply_translation([0, 0, 0.09])
+    body = trimesh.creation.box((0.16, 0.03, 0.05))  # the palm, behind, must clear it
+    body.apply_translation([0, 0, 0.025])
+    model = oriented_points_from_mesh(trimesh.util.concatenate([handle, body]))
+    T = np.eye(4)
+    web = web_of(contact("index_mid", [-0.01, 0, 0.08], [0, 0, -1]),
+                 contact("middle_mid", [0.01, 0, 0.08], [0, 0, -1]),
+                 contact("ring_mid", [0.03, 0, 0.08], [0, 0, -1]))  # fmt: skip
+    vf = fingers_of((("index", "middle"), [0, 0, 1]), (("ring",), [0, 0, 1]))
+    (g,) = robot_grasps("nonvolar.composite.hook", web, vf, model, T, TABLE,
+                        grippers=("parallel_jaw",), approach_W=np.array([0, 1.0, 0]))  # fmt: skip
+    assert g.made, g
+    assert g.from_virtual_fingers == (("index", "middle", "ring"), ())
+    np.testing.assert_allclose(np.abs(g.closing_axis_object), [0, 0, 1], atol=1e-9)
+    assert g.opening_m == pytest.approx(0.02, abs=1e-9)
+    corners, _ = gripper_boxes(g)
+    lower = corners[np.argmin(corners[:2, :, 2].mean(axis=1))]
+    assert lower[:, 2].min() > 0.05  # in the gap, above the body
+    assert g.force_closure

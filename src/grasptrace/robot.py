@@ -517,7 +517,8 @@ def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
             d_plus, d_minus = _mean_direction(fingers, plus), _mean_direction(fingers, rest[0])
             if d_plus is None or d_minus is None or float(d_plus @ d_minus) > 0.0:
                 members = set(plus).union(*rest)
-                plus, rest = tuple(u for u in fingers.units if u in members), []
+                order = fingers.units or tuple(u for g in groups for u in g)
+                plus, rest = tuple(u for u in order if u in members), []
                 notes.append("the virtual fingers do not oppose each other: one side")
     if not rest and plus is not None and palm is not None and thumb is not None and len(plus) > 1:
         # The thumb's virtual finger and the palm make everything: the palm opposes the rest.
