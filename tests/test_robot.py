@@ -95,6 +95,11 @@ def test_antipodal_box_squeezed_across_its_faces_and_two_contacts_on_one_face():
 
     assert antipodal([0, a, 0], [0, 1, 0], across(0.99 * tilt), [0, -1, 0], friction=MU)
     assert not antipodal([0, a, 0], [0, 1, 0], across(1.01 * tilt), [0, -1, 0], friction=MU)
+    # batches: the same answers element by element
+    p2 = np.array([across(0.99 * tilt), across(1.01 * tilt), [0, -a, 0]])
+    got = antipodal(np.array([0, a, 0]), np.array([0, 1, 0]), p2, np.array([0, -1, 0]),
+                    friction=MU)  # fmt: skip
+    assert got.tolist() == [True, False, True]
 
 
 def test_contact_wrenches_by_hand():

@@ -200,34 +200,36 @@ def gripper_boxes(grasp: RobotGrasp) -> tuple[np.ndarray, tuple[str, ...]]:
 # --------------------------------------------------------------------------- quality
 
 
-def antipodal(p1, n1, p2, n2, *, friction: float) -> bool:
+def antipodal(p1, n1, p2, n2, *, friction: float):
     """The antipodal test: the line between two contacts lies inside both friction cones.
 
     Parameters
     ----------
-    p1, p2 : (3,) float
-        Contact points, m.
-    n1, n2 : (3,) float
-        Outward unit normals of the object there.
+    p1, p2 : (..., 3) float
+        Contact points, m (batches broadcast).
+    n1, n2 : (..., 3) float
+        Outward normals of the object there (need not be unit).
     friction : float
         Coulomb friction coefficient (cone half-angle atan(friction)).
 
     Returns
     -------
-    bool
-        True when the force from each contact toward the other lies within its cone.
+    bool or (...) bool ndarray
+        True where the force from each contact toward the other lies within its cone
+        (False for coincident contacts or zero normals).
     """
     p1, n1, p2, n2 = (np.asarray(v, dtype=float) for v in (p1, n1, p2, n2))
     d = p2 - p1
-    length = float(np.linalg.norm(d))
-    if length == 0.0:
-        return False
-    d /= length
+    length = np.linalg.norm(d, axis=-1)
+    l1, l2 = np.linalg.norm(n1, axis=-1), np.linalg.norm(n2, axis=-1)
+    ok = (length > 0) & (l1 > 0) & (l2 > 0)
     cos_max = math.cos(math.atan(friction))
-    # Contact 1 pushes toward contact 2 (along d), i.e. into the object: against its normal.
-    c1 = float(d @ -n1) / max(float(np.linalg.norm(n1)), 1e-300)
-    c2 = float(-d @ -n2) / max(float(np.linalg.norm(n2)), 1e-300)
-    return c1 >= cos_max and c2 >= cos_max
+    # Contact 1 pushes toward contact 2 (along d), into the object: against its normal n1;
+    # contact 2 pushes along -d, against n2.
+    c1 = np.sum(d * -n1, axis=-1) / np.where(ok, length * l1, 1.0)
+    c2 = np.sum(d * n2, axis=-1) / np.where(ok, length * l2, 1.0)
+    out = ok & (c1 >= cos_max) & (c2 >= cos_max)
+    return bool(out) if out.ndim == 0 else out
 
 
 def contact_wrenches(points, normals, centre, radius: float, *, friction: float,
@@ -796,12 +798,8 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         if len(spec.pads) == 2:
             # [ours] The first passing candidate that is antipodal (a lab wants a grasp that
             # holds), else the least change; the antipodal test is cheap for all of them.
-            dvec = cen_G[:, 1] - cen_G[:, 0]
-            dlen = np.linalg.norm(dvec, axis=1)
-            dvec = dvec / np.where(dlen > 0, dlen, 1.0)[:, None]
-            cos_max = math.cos(math.atan(config.friction))
-            anti = (np.sum(dvec * -nrm_G[:, 0], axis=1) >= cos_max) & (
-                np.sum(dvec * nrm_G[:, 1], axis=1) >= cos_max) & (dlen > 0)  # fmt: skip
+            anti = antipodal(cen_G[:, 0], nrm_G[:, 0], cen_G[:, 1], nrm_G[:, 1],
+                             friction=config.friction)  # fmt: skip
             if anti.any():
                 j = int(np.flatnonzero(anti)[0])
                 c = int(good[j])
