@@ -741,12 +741,17 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
                                    axis=-1)[:, None, :]  # fmt: skip
         # Penetration: exact point-to-box distances, in G (the boxes are G-aligned), of the
         # points inside some box (a cheap test first: the others cannot penetrate).
-        inside = np.all(np.abs(lg[:, None, :, :] - centres_G[:, :, None, :])
-                        <= half[None, :, None, :], axis=-1).any(axis=1)  # fmt: skip
-        ci, mi = np.nonzero(inside)
+        # First the box around all of them (three comparisons per point), then each box.
+        lo_b = (centres_G - half[None]).min(axis=1)  # (f, 3)
+        hi_b = (centres_G + half[None]).max(axis=1)
+        near_b = np.all((lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :]), axis=-1)
+        fi, mi = np.nonzero(near_b)
+        sub = lg[fi, mi]  # (n, 3)
+        inside = np.all(np.abs(sub[:, None, :] - centres_G[fi]) <= half[None], axis=-1).any(1)
+        ci, q = fi[inside], sub[inside]
         pen = np.zeros(idx.size)
         if ci.size:
-            d = box_surface_distances(lg[ci, mi][:, None, None, :], np.eye(3), centres_G[ci],
+            d = box_surface_distances(q[:, None, None, :], np.eye(3), centres_G[ci],
                                       np.broadcast_to(half, centres_G[ci].shape))  # fmt: skip
             np.maximum.at(pen, ci, np.maximum(-d.min(axis=(1, 2)), 0.0))
         if table_plane is not None:
