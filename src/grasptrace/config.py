@@ -26,6 +26,7 @@ from grasptrace.localization import LocalizationConfig
 from grasptrace.profiles import ProfilesConfig
 from grasptrace.registration import RegistrationConfig
 from grasptrace.repetition import RepetitionConfig
+from grasptrace.robot import RobotConfig
 from grasptrace.search import SearchConfig
 from grasptrace.segmentation import SegmentationConfig
 from grasptrace.taxonomy import TaxonomyConfig
@@ -46,6 +47,7 @@ class Config:
     fingers: FingersConfig = field(default_factory=FingersConfig)
     taxonomy: TaxonomyConfig = field(default_factory=TaxonomyConfig)
     repetition: RepetitionConfig = field(default_factory=RepetitionConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
 
 
 def _plain(value: Any) -> Any:

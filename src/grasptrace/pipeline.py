@@ -33,6 +33,7 @@ from grasptrace.output import atomic_output_dir
 from grasptrace.profiles import compute_profiles
 from grasptrace.progress import Progress
 from grasptrace.repetition import detect_repetition
+from grasptrace.robot import robot_grasps
 from grasptrace.segmentation import segment
 from grasptrace.task import Analysis, SubtaskResult
 from grasptrace.track import HandTrack, hand_track
@@ -122,6 +123,17 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
             )  # fmt: skip
             sw += g.warnings
         lap("grasp")
+        # ---- the grasp for a robot (analysis.md §8), from the virtual fingers
+        robot = ()
+        if g is not None and g.web is not None:
+            # the approach: the corrected hand's palm normal (-z of H, hand-model.md)
+            palm_normal = -(g.T_W_correction @ track.T_W_Hs[st.grasp_frame_index])[:3, 2]
+            robot = robot_grasps(
+                g.label, g.web, g.fingers, scene.models[loc.name], loc.T_W_O, scene.plane,
+                config=config.robot,
+                approach_W=palm_normal if np.isfinite(palm_normal).all() else None,
+            )  # fmt: skip
+        lap("robot")
         # ---- Pass 3: propagate the correction, move the object with the hand
         motion = T_pred = error = None
         if g is not None and g.web is not None:
@@ -150,6 +162,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 motion=motion,
                 T_after_predicted=T_pred,
                 track_error=error,
+                robot_grasps=tuple(robot),
             )
         )
         warnings += sw

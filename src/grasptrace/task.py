@@ -19,6 +19,7 @@ import numpy as np
 from grasptrace import __version__
 from grasptrace.config import Config, config_to_dict
 from grasptrace.errors import OutputError
+from grasptrace.feix import FEIX, feix_block
 from grasptrace.grasp import GraspRecognition
 from grasptrace.io import Recording
 from grasptrace.localization import AfterLocalization, ObjectLocalization, TrackComparison
@@ -70,6 +71,8 @@ class SubtaskResult:
         3DTM on the 'after' image (its ``T_W_O`` None when the fit did not converge).
     repetitive : tuple of RepetitiveInterval
     track_error : TrackComparison or None
+    robot_grasps : tuple of RobotGrasp or RobotGraspFailure
+        One per gripper (analysis.md §8), when the hand was at the object.
     """
 
     index: int
@@ -84,6 +87,7 @@ class SubtaskResult:
     after: AfterLocalization | None = None
     repetitive: tuple[RepetitiveInterval, ...] = ()
     track_error: TrackComparison | None = None
+    robot_grasps: tuple = ()
 
     @property
     def object_name(self) -> str | None:
@@ -229,6 +233,8 @@ def grasp_block(g: GraspRecognition | None) -> dict:
         return dict(NO_GRASP, contacts=[])
     web, vf, label = g.web, g.fingers, g.label
     block = {**label.to_json(), **web.to_json(), **vf.to_json()}
+    # The nearest Feix GRASP type of the leaf (analysis.md §8; table in grasptrace.feix).
+    block["feix"] = feix_block(label.id) if label.id in FEIX else None
     block["warnings"] = [*web.warnings, *vf.warnings, *label.warnings]
     if g.reorientation is not None:
         block["reorientation"] = _reorientation(g)
@@ -296,6 +302,8 @@ def task_document(analysis: Analysis) -> dict:
                 "grasp": grasp_block(r.grasp),
                 "motion": motion,
                 "repetitive": _repetitive(r.repetitive),
+                # analysis.md §8: one entry per gripper, made or with the reason it is not.
+                "robot_grasps": [g.to_json() for g in r.robot_grasps],
             }
         )
     return {

@@ -1,0 +1,1144 @@
+"""From the human grasp to a robot grasp, and a plan a robot can run (analysis.md §8).
+
+The robot's fingers take the roles of the human's virtual fingers [lit: Kang & Ikeuchi's
+follow-up work]: the virtual finger holding the thumb (with the palm, for a volar grasp) is one
+side, the largest other virtual finger the opposing side, so the robot keeps the opposition the
+person chose. The grasp is then adjusted locally for the gripper's own geometry.
+
+Gripper frame G (§8): origin midway between the finger pads' centres, +z the approach (the
+fingers point along +z, toward the object), +y the closing axis, x = y × z. Both grippers are
+data (:data:`GRIPPERS`): pads and a palm as boxes whose positions depend on the opening w.
+
+Closing [ours, what a gripper physically does]: for a candidate pose of G the pads on each side
+move along y until the first of them meets an object point inside its x–z footprint; the two
+sides then stop at ``y_plus`` and ``y_minus``, so the opening is ``y_plus - y_minus`` and the
+origin shifts along y to their middle (the "shift along the closing axis" of §8). The
+adjustment searches small rotations about the closing axis and small back-offs along the
+approach (a pad grips with its tip part when the palm would hit the object or a pad the table)
+for the least change that passes the checks: no object point more than 1 mm inside a pad or
+the palm (exact point-to-box distances, :func:`grasptrace.proximity.box_surface_distances`),
+every box above the table plane, every pad face within 3 mm of the object.
+
+Quality (§8): friction 0.5; the antipodal test for two contacts; the Ferrari–Canny ε of the
+contacts' 8-sided friction-cone wrenches (torques over the bounding-sphere radius) from
+scipy's ConvexHull, 0 when not force closure. A pad's contact is the patch of object points
+on its face: the contact point is the patch's centroid. For ε with two pads each patch counts
+as its two ends along its longer extent on the face, at least ``RobotConfig.min_patch_half``
+from the centroid [ours: rubber pads deform into a patch of a few millimetres, a soft contact
+that resists twisting about the closing axis, which two hard point contacts cannot]; with
+three pads the centroids are point contacts (three non-collinear contacts with friction need
+no twist resistance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from grasptrace.contacts import ContactWeb, digit_of
+from grasptrace.errors import ConfigError, GrasptraceError
+from grasptrace.fingers import VirtualFingers
+from grasptrace.proximity import box_surface_distances
+from grasptrace.surface import OrientedPoints
+from grasptrace.transforms import apply_transform, invert_transform
+
+__all__ = [
+    "GRIPPERS",
+    "GripperSpec",
+    "PadSpec",
+    "PlanConfig",
+    "RobotConfig",
+    "RobotGrasp",
+    "RobotGraspFailure",
+    "RobotPlan",
+    "antipodal",
+    "contact_wrenches",
+    "epsilon_from_wrenches",
+    "ferrari_canny_epsilon",
+    "gripper_box_frames",
+    "gripper_boxes",
+    "closing_axis_angle_deg",
+    "robot_grasps",
+    "robot_grasps_from_hand",
+    "robot_plan",
+]
+
+
+# --------------------------------------------------------------------------- grippers as data
+
+
+@dataclass(frozen=True)
+class PadSpec:
+    """One finger pad: a box whose inner face lies on y = side · w / 2 in G.
+
+    Attributes
+    ----------
+    size : (3,) tuple of float
+        Box size along x, y, z of G, m.
+    x : float
+        x of the pad's centre in G, m.
+    side : int
+        +1: on the +y side (the thumb's side); -1: the opposing side.
+    """
+
+    size: tuple[float, float, float]
+    x: float
+    side: int
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    """A gripper's geometry (analysis.md §8).
+
+    Attributes
+    ----------
+    name : str
+    pads : tuple of PadSpec
+    palm_size : (3,) tuple of float
+        Palm box size, m.
+    palm_z : (2,) tuple of float
+        z range of the palm box in G, m.
+    max_opening : float
+        Widest opening w, m.
+    """
+
+    name: str
+    pads: tuple[PadSpec, ...]
+    palm_size: tuple[float, float, float]
+    palm_z: tuple[float, float]
+    max_opening: float
+
+
+_PALM = (0.080, 0.130, 0.060)
+_PALM_Z = (-0.019 - 0.060, -0.019)
+
+#: The two generic grippers of analysis.md §8 [ours].
+GRIPPERS: dict[str, GripperSpec] = {
+    "parallel_jaw": GripperSpec(
+        "parallel_jaw",
+        (PadSpec((0.022, 0.008, 0.038), 0.0, +1), PadSpec((0.022, 0.008, 0.038), 0.0, -1)),
+        _PALM,
+        _PALM_Z,
+        0.085,
+    ),
+    "three_finger": GripperSpec(
+        "three_finger",
+        (
+            PadSpec((0.020, 0.008, 0.035), 0.0, +1),
+            PadSpec((0.020, 0.008, 0.035), +0.027, -1),
+            PadSpec((0.020, 0.008, 0.035), -0.027, -1),
+        ),
+        _PALM,
+        _PALM_Z,
+        0.150,
+    ),
+}
+
+
+def _box_layout(spec: GripperSpec, opening) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    """Centres (..., k, 3) and half extents (k, 3) in G of the pads and the palm (palm last)."""
+    w = np.asarray(opening, dtype=float)
+    centres = []
+    for pad in spec.pads:
+        y = pad.side * (w / 2 + pad.size[1] / 2)
+        centres.append(np.stack(np.broadcast_arrays(pad.x, y, 0.0), axis=-1))
+    palm_c = np.array([0.0, 0.0, 0.5 * (spec.palm_z[0] + spec.palm_z[1])])
+    centres.append(np.broadcast_to(palm_c, w.shape + (3,)))
+    half = np.array(
+        [[s / 2 for s in p.size] for p in spec.pads] + [[s / 2 for s in spec.palm_size]]
+    )
+    half[-1, 2] = 0.5 * (spec.palm_z[1] - spec.palm_z[0])
+    labels = tuple(f"pad_{i}" for i in range(len(spec.pads))) + ("palm",)
+    return np.stack(centres, axis=-2), half, labels
+
+
+_CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+
+
+def gripper_box_frames(grasp: RobotGrasp) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The grasp's pads and palm as oriented boxes in the object frame.
+
+    Returns
+    -------
+    R_O_B : (k, 3, 3) float
+        Each box's axes in O (all G's axes).
+    centres_O : (k, 3) float
+        Box centres in O, m.
+    half_extents : (k, 3) float
+        m; pads first, the palm last (as :func:`gripper_boxes`).
+    """
+    spec = GRIPPERS[grasp.gripper]
+    centres, half, _ = _box_layout(spec, grasp.opening_m)
+    T = np.asarray(grasp.T_object_gripper, dtype=float)
+    R = np.broadcast_to(T[:3, :3], (half.shape[0], 3, 3)).copy()
+    return R, apply_transform(T, centres), half
+
+
+def gripper_boxes(grasp: RobotGrasp) -> tuple[np.ndarray, tuple[str, ...]]:
+    """What a report draws: the corners of the grasp's pads and palm in the object frame.
+
+    Parameters
+    ----------
+    grasp : RobotGrasp
+
+    Returns
+    -------
+    corners : (k, 8, 3) float
+        Corners of each box in O, m (corner j has signs (±x, ±y, ±z) in the order x slowest).
+    labels : tuple of str
+        ``pad_0`` … and ``palm`` (last).
+    """
+    spec = GRIPPERS[grasp.gripper]
+    centres, half, labels = _box_layout(spec, grasp.opening_m)
+    local = centres[:, None, :] + _CORNER_SIGNS[None] * half[:, None, :]
+    return apply_transform(grasp.T_object_gripper, local.reshape(-1, 3)).reshape(-1, 8, 3), labels
+
+
+# --------------------------------------------------------------------------- quality
+
+
+def antipodal(p1, n1, p2, n2, *, friction: float):
+    """The antipodal test: the line between two contacts lies inside both friction cones.
+
+    Parameters
+    ----------
+    p1, p2 : (..., 3) float
+        Contact points, m (batches broadcast).
+    n1, n2 : (..., 3) float
+        Outward normals of the object there (need not be unit).
+    friction : float
+        Coulomb friction coefficient (cone half-angle atan(friction)).
+
+    Returns
+    -------
+    bool or (...) bool ndarray
+        True where the force from each contact toward the other lies within its cone
+        (False for coincident contacts or zero normals).
+    """
+    p1, n1, p2, n2 = (np.asarray(v, dtype=float) for v in (p1, n1, p2, n2))
+    d = p2 - p1
+    length = np.linalg.norm(d, axis=-1)
+    l1, l2 = np.linalg.norm(n1, axis=-1), np.linalg.norm(n2, axis=-1)
+    ok = (length > 0) & (l1 > 0) & (l2 > 0)
+    cos_max = math.cos(math.atan(friction))
+    # Contact 1 pushes toward contact 2 (along d), into the object: against its normal n1;
+    # contact 2 pushes along -d, against n2.
+    c1 = np.sum(d * -n1, axis=-1) / np.where(ok, length * l1, 1.0)
+    c2 = np.sum(d * n2, axis=-1) / np.where(ok, length * l2, 1.0)
+    out = ok & (c1 >= cos_max) & (c2 >= cos_max)
+    return bool(out) if out.ndim == 0 else out
+
+
+def contact_wrenches(points, normals, centre, radius: float, *, friction: float,
+                     edges: int = 8) -> np.ndarray:  # fmt: skip
+    """Wrenches of the edges of the contacts' linearised friction cones.
+
+    Parameters
+    ----------
+    points : (k, 3) float
+        Contact points, m.
+    normals : (k, 3) float
+        Outward unit normals of the object at them (the force pushes along -normal).
+    centre : (3,) float
+        Point the torques are taken about (the bounding sphere's centre), m.
+    radius : float
+        Torques are divided by this (the bounding sphere's radius, m), so that forces and
+        torques are comparable.
+    friction : float
+        Coulomb coefficient.
+    edges : int
+        Sides of each cone.
+
+    Returns
+    -------
+    wrenches : (k · edges, 6) float
+        Force (unit normal component) and torque / radius of each cone edge.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    n = np.asarray(normals, dtype=float).reshape(-1, 3)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(n, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    a = 2 * np.pi * np.arange(edges) / edges
+    f = (-n[:, None, :] + friction * (np.cos(a)[None, :, None] * t1[:, None, :]
+                                      + np.sin(a)[None, :, None] * t2[:, None, :]))  # fmt: skip
+    tau = np.cross(p[:, None, :] - np.asarray(centre, dtype=float), f) / radius
+    return np.concatenate([f, tau], axis=-1).reshape(-1, 6)
+
+
+def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
+    """Ferrari–Canny ε: the distance from the origin to the boundary of the wrenches' hull.
+
+    Parameters
+    ----------
+    wrenches : (n, 6) float
+
+    Returns
+    -------
+    float
+        The least distance of the origin to a facet of the convex hull when the origin lies
+        strictly inside it; 0 when it does not, or when the hull is flat (the wrenches span
+        less than 6 dimensions: some wrench cannot be resisted).
+    """
+    w = np.asarray(wrenches, dtype=float)
+    if w.shape[0] < 7 or np.linalg.matrix_rank(w, tol=1e-9) < 6:
+        return 0.0
+    try:
+        hull = ConvexHull(w)
+    except QhullError:
+        return 0.0
+    # equations: unit outward normal · x + offset <= 0 inside; origin distance = -offset.
+    dist = -hull.equations[:, -1]
+    return float(max(dist.min(), 0.0))
+
+
+def ferrari_canny_epsilon(points, normals, centre, radius: float, *, friction: float,
+                          edges: int = 8) -> float:  # fmt: skip
+    """ε of contacts with friction cones (see :func:`contact_wrenches`)."""
+    return epsilon_from_wrenches(
+        contact_wrenches(points, normals, centre, radius, friction=friction, edges=edges)
+    )
+
+
+# --------------------------------------------------------------------------- config, results
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Parameters of the robot grasps (analysis.md §8).
+
+    Attributes
+    ----------
+    friction : float
+        Coulomb friction coefficient [spec: 0.5].
+    cone_edges : int
+        Sides of the linearised friction cones [spec: 8].
+    max_penetration : float
+        Deepest an object point may lie inside a pad or the palm, m [spec: 1 mm].
+    max_face_gap : float
+        Farthest a pad face may stay from the object, m [spec: 3 mm].
+    rotations_deg : tuple of float
+        Rotations about the closing axis tried, degrees [ours: "a few degrees"; up to 30].
+    backoffs : tuple of float
+        Back-offs along the approach tried, m [ours: up to 16 mm, less than half a pad, so
+        the object stays between the pads].
+    min_patch_half : float
+        Least half-size of a pad's contact patch, m [ours: 2 mm, a rubber pad's contact].
+    patch_band : float
+        Object points within this of a pad's face (beyond its gap) form its patch, m [ours].
+    start_margin : float
+        The pads start closing this far beyond the end of the object's material outward from
+        their side's contacts, m [ours: the fingers were there, so there is room].
+    material_gap : float
+        Object points along the closing axis closer than this are one run of material, m
+        [ours: 10 mm, about the room an 8-mm pad needs to enter a gap].
+    axis_tilts : tuple of float
+        Fractions of the way from the contacts' line to the axis the contact normals agree on
+        that the closing axis may be tilted [ours: a gripper's flat pads hold best along the
+        normals, the person's soft fingertips may sit off them].
+    max_axis_tilt_deg : float
+        No tilt when the two axes differ by more than this, degrees [ours].
+    max_quality_trials : int
+        Passing candidates of a three-finger grasp tried for force closure (each needs a
+        6-D convex hull), in order of least change [ours].
+    chunk : int
+        Candidates evaluated together; the search stops after the first chunk holding a
+        force-closure grasp (speed only, same answer).
+    """
+
+    friction: float = 0.5
+    cone_edges: int = 8
+    max_penetration: float = 0.001
+    max_face_gap: float = 0.003
+    rotations_deg: tuple[float, ...] = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0,
+                                        30.0, -30.0)  # fmt: skip
+    backoffs: tuple[float, ...] = (0.0, 0.004, 0.008, 0.012, 0.016)
+    min_patch_half: float = 0.002
+    patch_band: float = 0.001
+    start_margin: float = 0.01
+    material_gap: float = 0.01
+    axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
+    max_axis_tilt_deg: float = 60.0
+    max_quality_trials: int = 3
+    chunk: int = 12
+
+    def __post_init__(self) -> None:
+        for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
+                     "patch_band"):  # fmt: skip
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"RobotConfig.{name}: expected a finite value >= 0, found {v!r}")
+        if self.cone_edges < 3:
+            raise ConfigError(f"RobotConfig.cone_edges: expected >= 3, found {self.cone_edges}")
+        if not self.rotations_deg or not self.backoffs:
+            raise ConfigError("RobotConfig.rotations_deg and backoffs must not be empty")
+
+
+def _vec(v) -> list[float]:
+    return [float(x) for x in np.asarray(v, dtype=float).reshape(-1)]
+
+
+@dataclass(frozen=True)
+class RobotGrasp:
+    """A robot grasp made for one gripper (analysis.md §8, "Output").
+
+    Attributes
+    ----------
+    gripper : str
+    T_object_gripper : (4, 4) float
+        Pose of G in the object model's frame O.
+    opening_m : float
+        Opening w, m.
+    contacts_object : (k, 3) float
+        Pad contact points (their patches' centroids) in O, m; one per pad.
+    normals_object : (k, 3) float
+        Outward object normals at them.
+    closing_axis_object : (3,) float
+        +y of G in O.
+    approach_object : (3,) float
+        +z of G in O.
+    force_closure : bool
+    epsilon : float
+        Ferrari–Canny ε (0 when not force closure).
+    from_virtual_fingers : tuple of two tuples of str
+        Members of the +y side (the thumb's) and of the opposing side (empty when the grasp
+        had one virtual finger: the closing axis then is its force direction).
+    adjustment : dict
+        ``rotation_deg`` about the closing axis, ``axis_tilt_deg`` (the closing axis turned
+        from the contacts' line toward the normals' axis), ``shift_m`` along it (from the
+        contacts' middle to the pads' middle), ``backoff_m`` along -approach.
+    penetration_m : float
+        Deepest object point inside a pad or the palm, m (>= 0).
+    table_clearance_m : float or None
+        Least height of a box corner above the table plane, m (None without a table).
+    face_gaps_m : (k,) float
+        Gap between each pad face and the object, m.
+    warnings : tuple of str
+    """
+
+    gripper: str
+    T_object_gripper: np.ndarray
+    opening_m: float
+    contacts_object: np.ndarray
+    normals_object: np.ndarray
+    closing_axis_object: np.ndarray
+    approach_object: np.ndarray
+    force_closure: bool
+    epsilon: float
+    from_virtual_fingers: tuple[tuple[str, ...], tuple[str, ...]]
+    adjustment: dict
+    penetration_m: float
+    table_clearance_m: float | None
+    face_gaps_m: np.ndarray
+    warnings: tuple[str, ...] = ()
+
+    made = True
+
+    def to_json(self) -> dict:
+        """The task.json ``robot_grasps`` entry (plain Python types)."""
+        return {
+            "gripper": self.gripper,
+            "made": True,
+            "T_object_gripper": [_vec(row) for row in self.T_object_gripper],
+            "opening_m": float(self.opening_m),
+            "contacts_object": [_vec(p) for p in self.contacts_object],
+            "normals_object": [_vec(n) for n in self.normals_object],
+            "closing_axis_object": _vec(self.closing_axis_object),
+            "approach_object": _vec(self.approach_object),
+            "force_closure": bool(self.force_closure),
+            "epsilon": float(self.epsilon),
+            "from_virtual_fingers": [list(s) for s in self.from_virtual_fingers],
+            "adjustment": {k: float(v) for k, v in self.adjustment.items()},
+            "penetration_m": float(self.penetration_m),
+            "table_clearance_m": None
+            if self.table_clearance_m is None
+            else float(self.table_clearance_m),
+            "face_gaps_m": _vec(self.face_gaps_m),
+            "warnings": list(self.warnings),
+        }
+
+
+@dataclass(frozen=True)
+class RobotGraspFailure:
+    """A robot grasp that cannot be made, and why (never an invented one)."""
+
+    gripper: str
+    reason: str
+    warnings: tuple[str, ...] = ()
+
+    made = False
+
+    def to_json(self) -> dict:
+        return {"gripper": self.gripper, "made": False, "reason": self.reason,
+                "warnings": list(self.warnings)}  # fmt: skip
+
+
+# --------------------------------------------------------------------------- mapping
+
+
+def _unit(v: np.ndarray) -> np.ndarray | None:
+    n = float(np.linalg.norm(v))
+    return None if n < 1e-9 else v / n
+
+
+def _mean_direction(fingers: VirtualFingers, members) -> np.ndarray | None:
+    """Unit mean of the members' unit force directions (None when they cancel)."""
+    dirs = [fingers.direction_of(u) for u in members]
+    dirs = [d for d in dirs if d is not None]
+    return _unit(np.sum(dirs, axis=0)) if dirs else None
+
+
+def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
+    """The two sides' members and contact points (W), per §8's mapping.
+
+    Returns (members_plus, members_minus, points_plus, points_minus or None, notes).
+    """
+    groups = [tuple(g.members) for g in fingers.groups]
+    notes: list[str] = []
+    thumb = next((g for g in groups if "thumb" in g), None)
+    palm = next((g for g in groups if g == ("palm",)), None)
+    if thumb is not None:
+        plus = thumb + (("palm",) if palm is not None and palm_touches else ())
+    elif palm is not None:
+        plus = palm
+    else:
+        plus = None
+    rest = [g for g in groups if plus is None or not set(g) <= set(plus)]
+    if plus is None:
+        rest.sort(key=len, reverse=True)
+        plus, rest = (rest[0], rest[1:]) if rest else (None, [])
+        if plus is not None and rest:
+            # [ours] No thumb and no palm (a hook): the two largest virtual fingers oppose
+            # only if they push against each other; fingers side by side pulling one way are
+            # one side, and the gripper squeezes across it (see _initial_frame).
+            d_plus, d_minus = _mean_direction(fingers, plus), _mean_direction(fingers, rest[0])
+            if d_plus is None or d_minus is None or float(d_plus @ d_minus) > 0.0:
+                members = set(plus).union(*rest)
+                order = fingers.units or tuple(u for g in groups for u in g)
+                plus, rest = tuple(u for u in order if u in members), []
+                notes.append("the virtual fingers do not oppose each other: one side")
+    if not rest and plus is not None and palm is not None and thumb is not None and len(plus) > 1:
+        # The thumb's virtual finger and the palm make everything: the palm opposes the rest.
+        rest = [tuple(u for u in plus if u != "palm")]
+        plus = ("palm",)
+    minus = max(rest, key=len) if rest else ()
+
+    def points(members):
+        return np.array([c.position for c in web.contacts
+                         if (digit_of(c.segment) or "palm") in members]).reshape(-1, 3)  # fmt: skip
+
+    p_plus = points(plus) if plus is not None else np.zeros((0, 3))
+    p_minus = points(minus) if minus else None
+    return plus or (), minus, p_plus, p_minus, notes
+
+
+@dataclass(frozen=True)
+class _Frame:
+    R_O_G0s: np.ndarray  # (A, 3, 3) mapped frames, one per closing-axis tilt
+    tilts_deg: np.ndarray  # (A,) how far each closing axis is from the contacts' line
+    origin_O: np.ndarray  # contacts' middle in O
+    contact_y: np.ndarray  # (A, 2) y of the +y and -y sides' contact centroids; NaN: none
+    sides: tuple[tuple[str, ...], tuple[str, ...]]
+    warnings: tuple[str, ...]
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, f: float) -> np.ndarray:
+    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+    if angle < 1e-12:
+        return a.copy()
+    return (math.sin((1 - f) * angle) * a + math.sin(f * angle) * b) / math.sin(angle)
+
+
+def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, config):
+    """The mapped gripper frames in O (one per closing-axis tilt), or a reason."""
+    palm_touches = any(c.segment == "palm" for c in web.contacts)
+    plus, minus, p_plus, p_minus, notes = _sides(web, fingers, palm_touches)
+    warn = list(notes)
+    if p_plus.shape[0] == 0:
+        return f"no virtual finger touches the object (grasp {label_id!r})"
+    c_plus = p_plus.mean(axis=0)
+    axes = []
+    c_minus = None
+    if p_minus is not None and p_minus.shape[0]:
+        c_minus = p_minus.mean(axis=0)
+        y = _unit(c_plus - p_minus.mean(axis=0))
+        middle = 0.5 * (c_plus + p_minus.mean(axis=0))
+        if y is None:
+            return "the two sides' contacts coincide: no closing axis"
+        # [ours] The axis the object's surface normals at the two sides' contacts agree on:
+        # a gripper's flat pads hold best squeezing along it (antipodal), where the person's
+        # soft fingertips could sit a little off it. The adjustment may tilt toward it.
+        n_plus = _unit(np.mean([c.normal for c in web.contacts
+                                if (digit_of(c.segment) or "palm") in plus], axis=0))  # fmt: skip
+        n_minus = _unit(np.mean([c.normal for c in web.contacts
+                                 if (digit_of(c.segment) or "palm") in minus], axis=0))  # fmt: skip
+        y_n = None if n_plus is None or n_minus is None else _unit(n_plus - n_minus)
+        tilt = 0.0 if y_n is None else math.degrees(math.acos(float(np.clip(y @ y_n, -1, 1))))
+        if y_n is not None and 0.0 < tilt <= config.max_axis_tilt_deg:
+            axes = [(_slerp(y, y_n, f), f * tilt) for f in config.axis_tilts]
+    else:
+        # [ours] One virtual finger (a hook): the gripper squeezes along the direction it
+        # pushed, across the object.
+        d = _mean_direction(fingers, plus)
+        if d is None:
+            g = next((g for g in fingers.groups if tuple(g.members) == tuple(plus)), None)
+            d = None if g is None else _unit(np.asarray(g.direction, dtype=float))
+        y = None if d is None else -d
+        middle = c_plus
+        if y is None:
+            return "a single virtual finger with no force direction: no closing axis"
+        warn.append(
+            f"one virtual finger ({', '.join(plus)}): the closing axis is its force direction"
+        )
+    axes = axes or [(y, 0.0)]
+    down = np.array([0.0, 0.0, -1.0]) if table_plane is None else -np.asarray(table_plane.normal)
+    if approach_W is None:
+        approach_W = down
+        warn.append("no palm normal given: the approach is from above")
+    frames, tilts, ys = [], [], []
+    T_O_W = invert_transform(T_W_O)
+    for y_k, tilt in axes:
+        a = np.asarray(approach_W, dtype=float)
+        z = _unit(a - (a @ y_k) * y_k)
+        if z is None:
+            # The palm faces along the closing axis: approach from above instead.
+            z = _unit(down - (down @ y_k) * y_k)
+            note = "the palm normal lies along the closing axis: the approach is from above"
+            if note not in warn:
+                warn.append(note)
+            if z is None:
+                z = _unit(np.cross(y_k, [1.0, 0.0, 0.0]))
+                z = z if z is not None else _unit(np.cross(y_k, [0.0, 1.0, 0.0]))
+        frames.append(T_O_W[:3, :3] @ np.column_stack([np.cross(y_k, z), y_k, z]))
+        tilts.append(tilt)
+        ys.append([(c_plus - middle) @ y_k,
+                   np.nan if c_minus is None else (c_minus - middle) @ y_k])  # fmt: skip
+    return _Frame(np.array(frames), np.array(tilts), apply_transform(T_O_W, middle[None])[0],
+                  np.array(ys), (tuple(plus), tuple(minus)), tuple(warn))  # fmt: skip
+
+
+def _rot_y(theta: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.zeros(theta.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 2], R[..., 1, 1], R[..., 2, 0], R[..., 2, 2] = c, s, 1.0, -s, c
+    return R
+
+
+def _run_end(values: np.ndarray, start: float, gap: float, direction: int) -> float:
+    """Where the object's material ends going from ``start`` along ``direction`` (+1 / -1).
+
+    ``values``: the object points' coordinates along the closing axis near it. The run is the
+    chain of values from ``start`` onward whose consecutive gaps are at most ``gap``; its far
+    end is returned (``start`` itself when no material lies within ``gap`` beyond it).
+    """
+    v = np.sort(direction * (np.asarray(values, dtype=float) - start))
+    v = v[v >= -gap]
+    if v.size == 0 or v[0] > gap:
+        return start
+    steps = np.diff(v)
+    breaks = np.flatnonzero(steps > gap)
+    end = v[breaks[0]] if breaks.size else v[-1]
+    return start + direction * max(float(end), 0.0)
+
+
+def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, table_plane,
+              config: RobotConfig):  # fmt: skip
+    """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure.
+
+    Candidates (closing-axis tilt, rotation about it, back-off) are taken in order of least
+    change, in chunks, so that the search stops at the first chunk holding a passing, force
+    closure candidate.
+    """
+    P_all = np.asarray(model.points, dtype=float)
+    N_all = np.asarray(model.normals, dtype=float)
+    th = np.radians(np.asarray(config.rotations_deg, dtype=float))
+    bo = np.asarray(config.backoffs, dtype=float)
+    AX, TH, BO = (a.ravel() for a in np.meshgrid(np.arange(len(frame.tilts_deg)), th, bo,
+                                                 indexing="ij"))  # fmt: skip
+    # The least change first: 5 degrees of rotation weigh like 4 mm of back-off and like
+    # 20 degrees of tilt toward the normals' axis [ours: that tilt is what a gripper's flat
+    # pads want, not a departure from the person's grasp; it keeps the opposition].
+    cost = frame.tilts_deg[AX] / 20.0 + np.abs(np.degrees(TH)) / 5.0 + BO / 0.004
+    order = np.argsort(cost, kind="stable")
+    AX, TH, BO = AX[order], TH[order], BO[order]
+    R_all = frame.R_O_G0s[AX] @ _rot_y(TH)  # (C, 3, 3) R_O_G per candidate
+    origin_all = frame.origin_O - BO[:, None] * R_all[:, :, 2]  # back off along -z
+    # Only points the gripper can reach matter (its boxes lie within this of the origin).
+    reach = float(np.linalg.norm([max(spec.max_opening / 2 + 0.008, spec.palm_size[1] / 2),
+                                  spec.palm_size[0] / 2, -spec.palm_z[0]]))  # fmt: skip
+    near = np.linalg.norm(P_all - frame.origin_O, axis=1) <= reach + max(config.backoffs)
+    P, N = P_all[near], N_all[near]
+    if P.shape[0] == 0:
+        return RobotGraspFailure(spec.name, "no object point within the gripper's reach of the"
+                                 " contacts", frame.warnings)  # fmt: skip
+    side = np.array([p.side for p in spec.pads])
+    hx = np.array([p.size[0] / 2 for p in spec.pads])
+    hz = np.array([p.size[2] / 2 for p in spec.pads])
+    px = np.array([p.x for p in spec.pads])
+    plus_pads, minus_pads = side > 0, side < 0
+    # [ours] Each side's pads start a margin beyond the end of the object's material going
+    # outward from that side's contacts (the fingers were there, so there is room; a wrapped
+    # grasp's contact centroid lies inside the object) and close until they meet the object.
+    # With one virtual finger the opposing pads start beyond the material on the far side.
+    y_c = frame.contact_y  # (A, 2)
+    col_x = float(np.max(np.abs(px) + hx))
+    col_z = float(hz.max() + max(config.backoffs))
+    ends = np.empty((len(frame.tilts_deg), 2))
+    for a in range(len(frame.tilts_deg)):  # at most len(axis_tilts) closing axes
+        loc = (P - frame.origin_O) @ frame.R_O_G0s[a]
+        col = (np.abs(loc[:, 0]) <= col_x) & (np.abs(loc[:, 2]) <= col_z)
+        ends[a, 0] = _run_end(loc[col, 1], y_c[a, 0], config.material_gap, +1)
+        far = y_c[a, 0] if np.isnan(y_c[a, 1]) else y_c[a, 1]
+        ends[a, 1] = _run_end(loc[col, 1], far, config.material_gap, -1)
+    lo, hi = P_all.min(axis=0), P_all.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = float(np.linalg.norm(P_all - centre, axis=1).max())
+    stats = {"closable": 0, "fits": 0, "w_min": np.inf, "pen_min": np.inf, "clear_max": -np.inf,
+             "gap_min": np.inf, "ok_pen": 0, "ok_table": 0, "ok_gap": 0}  # fmt: skip
+    fallback = None
+    trials_left = config.max_quality_trials
+    chunk = config.chunk
+    for c_lo in range(0, AX.size, chunk):
+        cs = np.arange(c_lo, min(AX.size, c_lo + chunk))
+        R, origin = R_all[cs], origin_all[cs]
+        local = np.einsum("cji,cmj->cmi", R, P[None] - origin[:, None, :])  # (c, m, 3) in G
+        foot = (np.abs(local[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
+            np.abs(local[:, None, :, 2]) <= hz[None, :, None]
+        )  # (c, k, m)
+        y = local[:, None, :, 1]
+        start = np.where(side[None, :] > 0, ends[AX[cs], 0, None] + config.start_margin,
+                         ends[AX[cs], 1, None] - config.start_margin)  # fmt: skip
+        inner = foot & (side[None, :, None] * (y - start[..., None]) <= 0.0)
+        extreme = np.where(side[None, :] > 0, np.where(inner, y, -np.inf).max(axis=2),
+                           np.where(inner, y, np.inf).min(axis=2))  # fmt: skip
+        has = inner.any(axis=2)  # (c, k)
+        y_plus = np.where(has[:, plus_pads], extreme[:, plus_pads], -np.inf).max(axis=1)
+        y_minus = np.where(has[:, minus_pads], extreme[:, minus_pads], np.inf).min(axis=1)
+        closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
+        w = np.where(closable, y_plus - y_minus, np.nan)
+        shift = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
+        fits = closable & (w <= spec.max_opening)
+        stats["closable"] += int(closable.sum())
+        stats["fits"] += int(fits.sum())
+        if closable.any():
+            stats["w_min"] = min(stats["w_min"], float(np.nanmin(w)))
+        if not fits.any():
+            continue
+        # Face gaps: each pad's face (y_plus or y_minus) to its nearest footprint point.
+        face = np.where(closable[:, None], np.where(side[None, :] > 0, y_plus[:, None],
+                                                    y_minus[:, None]), 0.0)  # fmt: skip
+        gaps = np.where(has & closable[:, None], np.abs(face - np.where(has, extreme, face)),
+                        np.inf)  # fmt: skip
+        origin = origin + shift[:, None] * R[:, :, 1]
+        idx = np.flatnonzero(fits)
+        centres_G, half, _ = _box_layout(spec, w[idx])  # (f, k+1, 3) in the shifted G
+        lg = local[idx] - np.stack([np.zeros(idx.size), shift[idx], np.zeros(idx.size)],
+                                   axis=-1)[:, None, :]  # fmt: skip
+        # Penetration: exact point-to-box distances, in G (the boxes are G-aligned), of the
+        # points inside some box (a cheap test first: the others cannot penetrate).
+        # First the box around all of them (three comparisons per point), then each box.
+        lo_b = (centres_G - half[None]).min(axis=1)  # (f, 3)
+        hi_b = (centres_G + half[None]).max(axis=1)
+        near_b = np.all((lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :]), axis=-1)
+        fi, mi = np.nonzero(near_b)
+        sub = lg[fi, mi]  # (n, 3)
+        inside = np.all(np.abs(sub[:, None, :] - centres_G[fi]) <= half[None], axis=-1).any(1)
+        ci, q = fi[inside], sub[inside]
+        pen = np.zeros(idx.size)
+        if ci.size:
+            d = box_surface_distances(q[:, None, None, :], np.eye(3), centres_G[ci],
+                                      np.broadcast_to(half, centres_G[ci].shape))  # fmt: skip
+            np.maximum.at(pen, ci, np.maximum(-d.min(axis=(1, 2)), 0.0))
+        if table_plane is not None:
+            corners_G = centres_G[:, :, None, :] + _CORNER_SIGNS[None, None] * half[None, :, None]
+            R_W_G = T_W_O[:3, :3] @ R[idx]
+            o_W = apply_transform(T_W_O, origin[idx])
+            corners_W = np.einsum("cij,cknj->ckni", R_W_G, corners_G) + o_W[:, None, None, :]
+            clearance = table_plane.heights(corners_W).min(axis=(1, 2))
+        else:
+            clearance = np.full(idx.size, np.inf)
+        worst_gap = gaps[idx].max(axis=1)
+        ok_pen = pen <= config.max_penetration
+        ok_table = clearance >= 0.0
+        ok_gap = worst_gap <= config.max_face_gap
+        ok = ok_pen & ok_table & ok_gap
+        stats["pen_min"] = min(stats["pen_min"], float(pen.min()))
+        stats["clear_max"] = max(stats["clear_max"], float(clearance.max()))
+        stats["gap_min"] = min(stats["gap_min"], float(worst_gap.min()))
+        stats["ok_pen"] += int(ok_pen.sum())
+        stats["ok_table"] += int(ok_table.sum())
+        stats["ok_gap"] += int(ok_gap.sum())
+        if not ok.any():
+            continue
+        good = idx[ok]  # passing candidates of the chunk, least change first
+        lgood = lg[ok]
+        # Contact patches: footprint points within each pad's gap plus the band of its face.
+        depth = side[None, :, None] * lgood[:, None, :, 1] - 0.5 * w[good][:, None, None]
+        sel = inner[good] & (depth >= -(gaps[good][..., None] + config.patch_band))
+        selw = sel.astype(float)  # (g, k, m)
+        cen_G = (selw @ lgood) / np.maximum(sel.sum(axis=2), 1)[..., None]  # (g, k, 3)
+        # normals summed in O (one matrix product), then turned into each candidate's G
+        nsum = np.einsum("gji,gkj->gki", R[good], selw @ N)
+        nlen = np.linalg.norm(nsum, axis=-1, keepdims=True)
+        toward = -side[None, :, None] * np.array([0.0, 1.0, 0.0])
+        nrm_G = np.where(nlen > 1e-9, nsum / np.where(nlen > 1e-9, nlen, 1.0), toward)
+
+        def result(j, closure, eps, good=good, idx=idx, ok=ok, R=R, origin=origin, w=w,
+                   shift=shift, gaps=gaps, cs=cs, cen_G=cen_G, nrm_G=nrm_G, pen=pen,
+                   clearance=clearance):  # fmt: skip
+            c = int(good[j])
+            jj = int(np.flatnonzero(ok)[j])
+            g = int(cs[c])
+            return _grasp_result(spec, frame, R[c], origin[c], float(w[c]), cen_G[j], nrm_G[j],
+                                 closure, eps, float(TH[g]), float(frame.tilts_deg[AX[g]]),
+                                 float(shift[c]), float(BO[g]), float(pen[jj]),
+                                 None if table_plane is None else float(clearance[jj]),
+                                 gaps[c], config)  # fmt: skip
+
+        if len(spec.pads) == 2:
+            # [ours] The first passing candidate that is antipodal (a lab wants a grasp that
+            # holds), else the least change; the antipodal test is cheap for all of them.
+            anti = antipodal(cen_G[:, 0], nrm_G[:, 0], cen_G[:, 1], nrm_G[:, 1],
+                             friction=config.friction)  # fmt: skip
+            if anti.any():
+                j = int(np.flatnonzero(anti)[0])
+                c = int(good[j])
+                Rg, og = R[c], origin[c]
+                patch = []
+                for k in range(2):
+                    # Each patch as the two ends of its longer extent on the face (at least
+                    # min_patch_half from the centroid): a soft contact resisting twist.
+                    q = lgood[j][sel[j, k]]
+                    ext = 0.5 * np.ptp(q, axis=0) if q.size else np.zeros(3)
+                    axis = 0 if ext[0] >= ext[2] else 2
+                    off = np.zeros(3)
+                    off[axis] = max(float(ext[axis]), config.min_patch_half)
+                    patch.append(cen_G[j, k] + np.array([off, -off]))
+                eps = ferrari_canny_epsilon(np.concatenate(patch) @ Rg.T + og,
+                                            np.repeat(nrm_G[j] @ Rg.T, 2, axis=0), centre,
+                                            radius, friction=config.friction,
+                                            edges=config.cone_edges)  # fmt: skip
+                return result(j, True, eps)
+            if fallback is None:
+                fallback = result(0, False, 0.0)
+            continue
+        # Three or more pads: point contacts at the patches' centroids; ε decides.
+        for j in range(min(trials_left, good.size)):
+            c = int(good[j])
+            Rg, og = R[c], origin[c]
+            eps = ferrari_canny_epsilon(cen_G[j] @ Rg.T + og, nrm_G[j] @ Rg.T, centre, radius,
+                                        friction=config.friction,
+                                        edges=config.cone_edges)  # fmt: skip
+            if eps > 0.0:
+                return result(j, True, eps)
+            if fallback is None:
+                fallback = result(j, False, 0.0)
+        trials_left -= min(trials_left, good.size)
+        if trials_left <= 0 and fallback is not None:
+            break
+    if fallback is not None:
+        return fallback
+    if not stats["closable"]:
+        return RobotGraspFailure(spec.name, "the object does not lie between the pads on both"
+                                 " sides at any adjusted pose", frame.warnings)  # fmt: skip
+    if not stats["fits"]:
+        return RobotGraspFailure(
+            spec.name,
+            f"the object is {stats['w_min'] * 1000:.0f} mm wide along the closing axis at the"
+            f" contacts; the gripper opens {spec.max_opening * 1000:.0f} mm at most",
+            frame.warnings,
+        )
+    parts = [f"least penetration {stats['pen_min'] * 1000:.1f} mm (at most"
+             f" {config.max_penetration * 1000:.0f} mm)"]  # fmt: skip
+    if table_plane is not None:
+        parts.append(f"highest table clearance {stats['clear_max'] * 1000:.1f} mm")
+    parts.append(f"least largest face gap {stats['gap_min'] * 1000:.1f} mm"
+                 f" (at most {config.max_face_gap * 1000:.0f} mm)")  # fmt: skip
+    reason = (
+        f"no adjustment within ±{max(abs(v) for v in config.rotations_deg):.0f}° about and"
+        f" {max(config.backoffs) * 1000:.0f} mm back from the mapped pose passes: "
+        + ", ".join(parts)
+        + f"; {stats['ok_pen']} of {stats['fits']} candidates pass the penetration check,"
+        f" {stats['ok_table']} the table, {stats['ok_gap']} the face gaps"
+    )
+    return RobotGraspFailure(spec.name, reason, frame.warnings)
+
+
+def _grasp_result(spec, frame, Rg, og, wg, cen_G, nrm_G, closure, eps, theta, tilt, shift,
+                  backoff, pen, clearance, gaps, config) -> RobotGrasp:  # fmt: skip
+    T_O_G = np.eye(4)
+    T_O_G[:3, :3], T_O_G[:3, 3] = Rg, og
+    warn = list(frame.warnings)
+    if not closure:
+        warn.append(f"{spec.name}: not force closure at friction {config.friction:g}")
+    return RobotGrasp(
+        gripper=spec.name,
+        T_object_gripper=T_O_G,
+        opening_m=wg,
+        contacts_object=cen_G @ Rg.T + og,
+        normals_object=nrm_G @ Rg.T,
+        closing_axis_object=Rg[:, 1].copy(),
+        approach_object=Rg[:, 2].copy(),
+        force_closure=bool(closure),
+        epsilon=float(eps) if closure else 0.0,
+        from_virtual_fingers=frame.sides,
+        adjustment={
+            "rotation_deg": math.degrees(theta),
+            "axis_tilt_deg": tilt,
+            "shift_m": shift,
+            "backoff_m": backoff,
+        },  # fmt: skip
+        penetration_m=pen,
+        table_clearance_m=clearance,
+        face_gaps_m=np.asarray(gaps, dtype=float).copy(),
+        warnings=tuple(warn),
+    )
+
+
+def robot_grasps(label, web: ContactWeb, fingers: VirtualFingers, model: OrientedPoints,
+                 T_W_O: np.ndarray, table_plane=None, *,
+                 grippers: tuple[str, ...] = ("parallel_jaw", "three_finger"),
+                 approach_W: np.ndarray | None = None,
+                 config: RobotConfig | None = None):  # fmt: skip
+    """Robot grasps mapped from the human grasp (analysis.md §8), one per gripper.
+
+    Parameters
+    ----------
+    label : GraspLabel or str
+        The grasp's taxonomy label (or its id).
+    web : ContactWeb
+        Contact web at the re-oriented grasp, world frame.
+    fingers : VirtualFingers
+        The grasp's virtual fingers.
+    model : OrientedPoints
+        The object's oriented surface points in its model frame O.
+    T_W_O : (4, 4) float
+        The object's pose in the world at the grasp.
+    table_plane : TablePlane, optional
+        Boxes must stay above it (no check without it).
+    grippers : tuple of str
+        Names of :data:`GRIPPERS`.
+    approach_W : (3,) float, optional
+        The palm's normal (the direction the hand came from, pointing into the palm's face),
+        world frame. Default: from above, with a warning.
+    config : RobotConfig, optional
+
+    Returns
+    -------
+    tuple of RobotGrasp or RobotGraspFailure
+        One per gripper, in the order of ``grippers``.
+    """
+    config = config or RobotConfig()
+    label_id = getattr(label, "id", label)
+    for g in grippers:
+        if g not in GRIPPERS:
+            raise GrasptraceError(f"unknown gripper {g!r}: expected one of {', '.join(GRIPPERS)}")
+    if label_id == "none" or not web.contacts:
+        return tuple(RobotGraspFailure(g, "the hand does not touch the object (grasp 'none')")
+                     for g in grippers)  # fmt: skip
+    if not fingers.groups:
+        return tuple(RobotGraspFailure(g, "the grasp has no virtual fingers") for g in grippers)
+    frame = _initial_frame(label_id, web, fingers, np.asarray(T_W_O, float), approach_W,
+                           table_plane, config)  # fmt: skip
+    if isinstance(frame, str):
+        return tuple(RobotGraspFailure(g, frame) for g in grippers)
+    return tuple(_make_one(GRIPPERS[g], frame, model, T_W_O, table_plane, config)
+                 for g in grippers)  # fmt: skip
+
+
+def robot_grasps_from_hand(segments_W, T_W_H: np.ndarray, label, model: OrientedPoints,
+                           T_W_O: np.ndarray, table_plane=None, *,
+                           tolerance: float = 0.01,
+                           grippers: tuple[str, ...] = ("parallel_jaw", "three_finger"),
+                           config: RobotConfig | None = None):  # fmt: skip
+    """Robot grasps of a hand pose: contact web, virtual fingers, then :func:`robot_grasps`.
+
+    The simulator's truth and the benchmark use it on the true hand, so that the robot grasp
+    made from the measured hand can be compared with the one the true hand gives.
+
+    Parameters
+    ----------
+    segments_W : HandSegments
+        One frame of the hand's segments in W.
+    T_W_H : (4, 4) float
+        The hand's pose (its palm faces -z of H: the approach).
+    label : GraspLabel or str
+    model : OrientedPoints
+        Object points in O.
+    T_W_O : (4, 4) float
+    table_plane : TablePlane, optional
+    tolerance : float
+        Contact tolerance, m [paper: 1 cm].
+    """
+    from grasptrace.contacts import contact_web
+    from grasptrace.fingers import virtual_fingers
+
+    T_W_O = np.asarray(T_W_O, dtype=float)
+    obj_W = OrientedPoints(
+        points=apply_transform(T_W_O, model.points),
+        normals=np.asarray(model.normals) @ T_W_O[:3, :3].T,
+        spacing=model.spacing,
+    )
+    web = contact_web(segments_W, obj_W, tolerance)
+    vf = virtual_fingers(web)
+    palm_normal = -np.asarray(T_W_H, dtype=float)[:3, 2]
+    return robot_grasps(label, web, vf, model, T_W_O, table_plane, grippers=grippers,
+                        approach_W=palm_normal, config=config)  # fmt: skip
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Timing and offsets of the robot plan (analysis.md §8).
+
+    Attributes
+    ----------
+    pregrasp_back : float
+        Pre-grasp and retreat stand this far back along the approach, m [spec: 10 cm].
+    pregrasp_lead : float
+        The pre-grasp waypoint comes this long before the grasp, s [ours].
+    retreat_after : float
+        The retreat comes this long after the place, s [ours].
+    lift_height : float
+        The lift waypoint is the first sample of the object's trajectory at least this far
+        from its start, m [ours].
+    transport_rate_hz : float
+        Transport waypoints are the trajectory's samples, thinned to at most this rate
+        [ours: a robot's controller interpolates between them].
+    open_margin : float
+        At pre-grasp and retreat the gripper opens this much wider than the grasp's opening
+        (up to its maximum), m [ours].
+    """
+
+    pregrasp_back: float = 0.10
+    pregrasp_lead: float = 1.0
+    retreat_after: float = 1.0
+    lift_height: float = 0.02
+    transport_rate_hz: float = 20.0
+    open_margin: float = 0.02
+
+
+@dataclass(frozen=True)
+class RobotPlan:
+    """Timed world-frame waypoints of the gripper for one subtask.
+
+    Attributes
+    ----------
+    names : tuple of str
+        ``pregrasp``, ``grasp``, ``lift``, ``transport`` (repeated), ``place``, ``retreat``.
+    t : (k,) float
+        Times, s, on the recording's clock (non-decreasing).
+    T_W_G : (k, 4, 4) float
+        Gripper poses in the world.
+    opening : (k,) float
+        Openings, m.
+    """
+
+    names: tuple[str, ...]
+    t: np.ndarray
+    T_W_G: np.ndarray
+    opening: np.ndarray
+
+    def waypoints_json(self) -> list[dict]:
+        """Waypoints with positions and quaternions x, y, z, w (the robotics convention)."""
+        from scipy.spatial.transform import Rotation
+
+        q = Rotation.from_matrix(self.T_W_G[:, :3, :3]).as_quat()  # x, y, z, w
+        return [
+            {"name": n, "t": float(t), "position": _vec(T[:3, 3]), "quaternion_xyzw": _vec(qi),
+             "opening_m": float(o)}
+            for n, t, T, qi, o in zip(self.names, self.t, self.T_W_G, q, self.opening, strict=True)
+        ]  # fmt: skip
+
+
+def robot_plan(T_object_gripper: np.ndarray, opening: float, t: np.ndarray,
+               T_W_Os: np.ndarray, T_W_O_after: np.ndarray, *, gripper: str = "parallel_jaw",
+               config: PlanConfig | None = None) -> RobotPlan:  # fmt: skip
+    """The gripper's waypoints for one subtask (analysis.md §8, "A plan for a robot").
+
+    Parameters
+    ----------
+    T_object_gripper : (4, 4) float
+        The robot grasp, G in O.
+    opening : float
+        The grasp's opening, m.
+    t : (n,) float
+        Times of the object's trajectory from the grasp to the release, s (n >= 1).
+    T_W_Os : (n, 4, 4) float
+        The object's poses then (the first is its pose before the task, at the grasp).
+    T_W_O_after : (4, 4) float
+        The object's pose after the task (where it is placed).
+    gripper : str
+        Gripper name (for the opening at pre-grasp and retreat).
+    config : PlanConfig, optional
+
+    Returns
+    -------
+    RobotPlan
+        pre-grasp (back along the approach, open), grasp, lift, transport (the trajectory
+        composed with ``T_object_gripper``), place (the pose after the task), retreat.
+    """
+    config = config or PlanConfig()
+    t = np.asarray(t, dtype=float).reshape(-1)
+    T_W_Os = np.asarray(T_W_Os, dtype=float).reshape(-1, 4, 4)
+    if t.size == 0 or t.size != T_W_Os.shape[0]:
+        raise GrasptraceError(
+            f"robot_plan needs one object pose per time, found {t.size} times and"
+            f" {T_W_Os.shape[0]} poses"
+        )
+    if not (np.isfinite(t).all() and np.isfinite(T_W_Os).all()):
+        raise GrasptraceError("robot_plan: the object trajectory holds a non-finite value")
+    T_OG = np.asarray(T_object_gripper, dtype=float)
+    back = np.eye(4)
+    back[2, 3] = -config.pregrasp_back
+    wide = min(opening + config.open_margin, GRIPPERS[gripper].max_opening)
+    T_W_Gs = T_W_Os @ T_OG
+    moved = np.linalg.norm(T_W_Os[:, :3, 3] - T_W_Os[0, :3, 3], axis=1)
+    lift = int(np.argmax(moved >= config.lift_height)) if (moved >= config.lift_height).any() \
+        else 0  # fmt: skip
+    names = ["pregrasp", "grasp"]
+    ts = [t[0] - config.pregrasp_lead, t[0]]
+    Ts = [T_W_Gs[0] @ back, T_W_Gs[0]]
+    ws = [wide, opening]
+    if lift > 0:
+        names.append("lift")
+        ts.append(t[lift])
+        Ts.append(T_W_Gs[lift])
+        ws.append(opening)
+        # Transport: the later samples, thinned to the rate (the last one always kept).
+        rest = np.arange(lift + 1, t.size)
+        if rest.size:
+            keep, last = [], t[lift]
+            for i in rest:  # a short loop over a subtask's kept samples, not a hot path
+                if t[i] - last >= 1.0 / config.transport_rate_hz - 1e-12 or i == t.size - 1:
+                    keep.append(i)
+                    last = t[i]
+            names += ["transport"] * len(keep)
+            ts += [t[i] for i in keep]
+            Ts += [T_W_Gs[i] for i in keep]
+            ws += [opening] * len(keep)
+    T_place = np.asarray(T_W_O_after, dtype=float) @ T_OG
+    names += ["place", "retreat"]
+    ts += [t[-1], t[-1] + config.retreat_after]
+    Ts += [T_place, T_place @ back]
+    ws += [opening, wide]
+    return RobotPlan(tuple(names), np.array(ts), np.array(Ts), np.array(ws))
+
+
+def world_frame_grasp(grasp: RobotGrasp, T_W_O: np.ndarray) -> np.ndarray:
+    """The grasp's pose in the world, (4, 4), for an object pose T_W_O."""
+    return np.asarray(T_W_O, dtype=float) @ grasp.T_object_gripper
+
+
+def closing_axis_angle_deg(a_object: np.ndarray, b_object: np.ndarray) -> float:
+    """Angle between two closing axes, degrees, regardless of sign (the pads swap)."""
+    a, b = np.asarray(a_object, float), np.asarray(b_object, float)
+    c = abs(float(a @ b)) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-300)
+    return float(np.degrees(np.arccos(min(c, 1.0))))
