@@ -195,6 +195,34 @@ def test_grasp_scene_geometry(cyl):
     assert d.max() < 0.3 and len(o.range_before_W) > 100
 
 
+def test_the_robot_grasps_are_drawn_on_the_object(cyl):
+    # analysis.md §8: each made robot grasp's pads and palm on the object before the task, and
+    # the gripper's path along the object's trajectory, composed with T_object_gripper.
+    from grasptrace.report.plots import plot_object
+    from grasptrace.robot import gripper_box_corners
+    from grasptrace.transforms import apply_transform, transform_from_pos_quat_wxyz
+
+    data = load_report_data(cyl)
+    st = data.task["subtasks"][0]
+    made = [g for g in st["robot_grasps"] if g["made"]]
+    o = data.objects[0]
+    assert [g.gripper for g in o.grippers] == [g["gripper"] for g in made] != []
+    T_before = np.array(st["object"]["T_world_object_before"])
+    rows = np.loadtxt(cyl / st["motion"]["trajectory_file"], delimiter=",", skiprows=1)
+    T_W_Os = transform_from_pos_quat_wxyz(rows[:, 1:4], rows[:, 4:8])
+    for view, g in zip(o.grippers, made, strict=True):
+        T_OG = np.array(g["T_object_gripper"])
+        corners, labels = gripper_box_corners(g["gripper"], g["opening_m"], T_OG)
+        np.testing.assert_allclose(view.boxes_W, apply_transform(T_before, corners), atol=1e-12)
+        assert view.labels == labels and labels[-1] == "palm"
+        np.testing.assert_allclose(view.path_W, (T_W_Os @ T_OG)[:, :3, 3], atol=1e-12)
+        assert view.opening_m == g["opening_m"] and view.force_closure == g["force_closure"]
+    html = (cyl / "report.html").read_text(encoding="utf-8")
+    assert "Robot grasps (analysis.md §8)" in html and "parallel_jaw gripper" in html
+    fig = plot_object(o)
+    assert any(a.get_gid() == "gripper-parallel_jaw" for ax in fig.axes for a in ax.lines)
+
+
 def test_report_without_recording_shows_the_spectrogram(tmp_path):
     out = sinusoid_folder(tmp_path / "sine")
     page = write_report(out, quiet=True).read_text()

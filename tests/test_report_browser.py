@@ -96,6 +96,12 @@ def test_3d_views_render_on_webgl(browser_page):
             view,
         )
         assert any(c["gl"] and c["w"] > 100 and c["h"] > 100 for c in info), (view, info)
+    # The robot's gripper is drawn on the object (its legend entry is on the page).
+    legend = page.evaluate(
+        "() => Array.from(document.querySelectorAll('#view-object-0 .legendtext'))"
+        ".map(e => e.textContent)"
+    )
+    assert "parallel_jaw gripper" in legend and "parallel_jaw path" in legend, legend
 
 
 def test_screenshot_is_not_blank(browser_page, tmp_path):

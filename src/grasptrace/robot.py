@@ -191,10 +191,31 @@ def gripper_boxes(grasp: RobotGrasp) -> tuple[np.ndarray, tuple[str, ...]]:
     labels : tuple of str
         ``pad_0`` … and ``palm`` (last).
     """
-    spec = GRIPPERS[grasp.gripper]
-    centres, half, labels = _box_layout(spec, grasp.opening_m)
+    return gripper_box_corners(grasp.gripper, grasp.opening_m, grasp.T_object_gripper)
+
+
+def gripper_box_corners(
+    gripper: str, opening_m: float, T_object_gripper: np.ndarray
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """:func:`gripper_boxes` from a grasp's plain fields (as task.json holds them).
+
+    Parameters
+    ----------
+    gripper : str
+        A key of :data:`GRIPPERS`.
+    opening_m : float
+    T_object_gripper : (4, 4) float
+
+    Returns
+    -------
+    corners : (k, 8, 3) float
+    labels : tuple of str
+    """
+    spec = GRIPPERS[gripper]
+    centres, half, labels = _box_layout(spec, opening_m)
     local = centres[:, None, :] + _CORNER_SIGNS[None] * half[:, None, :]
-    return apply_transform(grasp.T_object_gripper, local.reshape(-1, 3)).reshape(-1, 8, 3), labels
+    T = np.asarray(T_object_gripper, dtype=float)
+    return apply_transform(T, local.reshape(-1, 3)).reshape(-1, 8, 3), labels
 
 
 # --------------------------------------------------------------------------- quality

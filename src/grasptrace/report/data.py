@@ -33,6 +33,7 @@ __all__ = [
     "ReportError",
     "GraspScene",
     "ObjectScene",
+    "GripperView",
     "Spectrogram",
     "ReportData",
     "REPORT_INPUTS",
@@ -111,6 +112,8 @@ class ObjectScene:
     model_before_W, model_predicted_W, model_after_W : (k, 3) float or None
         The object model's surface points at its pose before the task, predicted after it
         (Pass 3) and refined after it by 3DTM; None where the pose is unknown.
+    grippers : tuple of GripperView
+        The robot grasps that could be made, on the object before the task.
     """
 
     subtask: int
@@ -120,6 +123,42 @@ class ObjectScene:
     model_before_W: np.ndarray | None
     model_predicted_W: np.ndarray | None
     model_after_W: np.ndarray | None
+    grippers: tuple[GripperView, ...] = ()
+
+
+# The six faces of a box whose corner j has signs (x, y, z) = bits (4, 2, 1) of j (robot.py's
+# corner order): quads, and the same as 12 triangles.
+BOX_FACES = np.array(
+    [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+)
+BOX_TRIANGLES = np.concatenate([BOX_FACES[:, [0, 1, 2]], BOX_FACES[:, [0, 2, 3]]])
+
+
+@dataclass(frozen=True)
+class GripperView:
+    """A robot grasp (analysis.md §8) drawn on its object.
+
+    Attributes
+    ----------
+    gripper : str
+    boxes_W : (k, 8, 3) float
+        Corners of the pads and the palm at the grasp, on the object before the task, m.
+    labels : tuple of str
+        ``pad_0`` ... ``palm``.
+    opening_m : float
+    force_closure : bool
+    epsilon : float
+    path_W : (m, 3) float or None
+        The gripper's origin along the object's trajectory (the plan's transport), m.
+    """
+
+    gripper: str
+    boxes_W: np.ndarray
+    labels: tuple[str, ...]
+    opening_m: float
+    force_closure: bool
+    epsilon: float
+    path_W: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -717,7 +756,8 @@ def load_report_data(out_dir: str | pathlib.Path, analysis=None) -> ReportData:
     if recording is not None:
         for st in task["subtasks"]:
             try:
-                g, o = _scenes(st, recording, hands.get(st.get("index")), notes)
+                traj = _trajectory(out_dir, st, notes)
+                g, o = _scenes(st, recording, hands.get(st.get("index")), notes, traj)
             except (KeyError, TypeError, ValueError, IndexError) as exc:
                 notes.append(
                     f"subtask {st.get('index')}: malformed grasp or object block in task.json"
@@ -743,11 +783,54 @@ def load_report_data(out_dir: str | pathlib.Path, analysis=None) -> ReportData:
     )
 
 
-def _scenes(st: dict, recording, hand, notes: list[str]):
+def _trajectory(out_dir: pathlib.Path, st: dict, notes: list[str]) -> np.ndarray | None:
+    """(m, 4, 4) float: the object's trajectory from its CSV in the folder, or None."""
+    name = (st.get("motion") or {}).get("trajectory_file")
+    if not name or not (out_dir / name).is_file():
+        return None
+    from grasptrace.transforms import transform_from_pos_quat_wxyz
+
+    try:
+        rows = np.loadtxt(out_dir / name, delimiter=",", skiprows=1, ndmin=2)
+        T = transform_from_pos_quat_wxyz(rows[:, 1:4], rows[:, 4:8])
+    except (OSError, ValueError, IndexError) as exc:
+        notes.append(f"{name}: unreadable ({exc}): no gripper path drawn")
+        return None
+    return T if np.isfinite(T).all() else None
+
+
+def _gripper_views(st: dict, T_before: np.ndarray, trajectory) -> tuple[GripperView, ...]:
+    """The made robot grasps of a task.json subtask, posed on the object before the task."""
+    from grasptrace.robot import GRIPPERS, gripper_box_corners
+    from grasptrace.transforms import apply_transform
+
+    views = []
+    for g in st.get("robot_grasps") or []:
+        T_OG = _matrix(g.get("T_object_gripper"))
+        if not g.get("made") or T_OG is None or g.get("gripper") not in GRIPPERS:
+            continue
+        corners, labels = gripper_box_corners(g["gripper"], float(g["opening_m"]), T_OG)
+        path = None if trajectory is None else (trajectory @ T_OG)[:, :3, 3]
+        views.append(
+            GripperView(
+                gripper=g["gripper"],
+                boxes_W=apply_transform(T_before, corners.reshape(-1, 3)).reshape(-1, 8, 3),
+                labels=tuple(labels),
+                opening_m=float(g["opening_m"]),
+                force_closure=bool(g.get("force_closure")),
+                epsilon=float(g.get("epsilon") or 0.0),
+                path_W=path,
+            )
+        )
+    return tuple(views)
+
+
+def _scenes(st: dict, recording, hand, notes: list[str], trajectory=None):
     """The grasp and object scenes of one subtask (either may be None).
 
     ``hand`` is (grasp frame time, HandSegments at the grasp frame) from the report inputs, or
-    None when they are missing (no grasp scene then).
+    None when they are missing (no grasp scene then); ``trajectory`` (m, 4, 4) the object's
+    poses during manipulation, for the robot gripper's path.
     """
     from grasptrace.surface import crop_near, oriented_points_from_mesh
     from grasptrace.transforms import apply_transform
@@ -811,5 +894,6 @@ def _scenes(st: dict, recording, hand, notes: list[str]):
         model_before_W=posed(T_before),
         model_predicted_W=posed(T_pred),
         model_after_W=posed(T_after),
+        grippers=_gripper_views(st, T_before, trajectory),
     )
     return gscene, oscene

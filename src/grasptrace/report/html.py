@@ -283,7 +283,24 @@ def _grasp_text(g: dict) -> str:
     return "".join(parts)
 
 
-def _object_text(obj: dict) -> str:
+def _robot_text(grasps: list) -> str:
+    """The robot grasps of a subtask (analysis.md §8): opening, force closure, ε, or why not."""
+    if not grasps:
+        return ""
+    rows = []
+    for g in grasps:
+        if g.get("made"):
+            rows.append([
+                _e(g.get("gripper")), "yes", _num(g.get("opening_m"), 1000, 1, "mm"),
+                "yes" if g.get("force_closure") else "no", _num(g.get("epsilon"), digits=3), "",
+            ])  # fmt: skip
+        else:
+            rows.append([_e(g.get("gripper")), "no", "–", "–", "–", _e(g.get("reason", ""))])
+    head = ["robot gripper", "made", "opening", "force closure", "ε (Ferrari–Canny)", "why not"]
+    return "<h4>Robot grasps (analysis.md §8)</h4>" + _table(head, rows, numeric=frozenset({2, 4}))
+
+
+def _object_text(obj: dict, robot_grasps: list | None = None) -> str:
     poses = [
         ("before the task", _matrix(obj.get("T_world_object_before")), obj.get("localization")),
         ("after, predicted (Pass 3)", _matrix(obj.get("T_world_object_after_predicted")), None),
@@ -318,6 +335,9 @@ def _object_text(obj: dict) -> str:
         rows,
         numeric=frozenset({2, 3}),
     )
+    robot = _robot_text(robot_grasps or [])
+    if robot:
+        table += robot
     err = obj.get("track_error")
     if err:
         table += (
@@ -496,7 +516,7 @@ def _report_html(data: ReportData, figures: dict, views: dict, notes: list[str])
                         CAPTIONS["object"],
                     )
                 )
-            sec.append(_object_text(obj))
+            sec.append(_object_text(obj, st.get("robot_grasps")))
         m = st.get("motion")
         if m:
             sec.append(

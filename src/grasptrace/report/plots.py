@@ -19,7 +19,7 @@ from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 
-from grasptrace.report.data import GraspScene, ObjectScene, Spectrogram, capsule_mesh
+from grasptrace.report.data import BOX_FACES, GraspScene, ObjectScene, Spectrogram, capsule_mesh
 
 __all__ = [
     "PHASE_COLORS",
@@ -38,6 +38,7 @@ SKIN_GHOST = np.array([0.55, 0.55, 0.60, 0.35])
 OBJECT_RGBA = np.array([0.35, 0.55, 0.85, 0.45])
 TOP_VIEW_COLUMNS = 1500  # time columns drawn in the spectrogram's top view, at most
 POSE_COLORS = {"before": "#1f77b4", "predicted": "#ff7f0e", "refined": "#2ca02c"}
+GRIPPER_COLORS = {"parallel_jaw": "#d62728", "three_finger": "#9467bd"}
 
 
 def _figure(width: float, height: float, constrained: bool = True) -> Figure:
@@ -398,6 +399,20 @@ def plot_object(scene: ObjectScene) -> Figure:
             top.scatter(m[:, 0], m[:, 1], s=2, color=color, label=name, gid=f"model-{name}")
             obl.scatter(*m.T, s=2, color=color, depthshade=False)
             pts.append(m)
+        for g in scene.grippers if label == "before" else ():
+            # The robot's grasp on the object before the task: its pads and palm as boxes.
+            color = GRIPPER_COLORS.get(g.gripper, "0.3")
+            faces = g.boxes_W[:, BOX_FACES]  # (k, 6, 4, 3)
+            boxes = Poly3DCollection(
+                faces.reshape(-1, 4, 3), facecolor=color, edgecolor=color, alpha=0.35,
+                linewidths=0.3,
+            )  # fmt: skip
+            obl.add_collection3d(boxes)
+            outline = g.boxes_W[:, [0, 2, 6, 4, 0]]  # each box's bottom face, seen from above
+            for box in outline:
+                top.plot(box[:, 0], box[:, 1], color=color, lw=0.8)
+            top.plot([], [], color=color, label=f"{g.gripper} gripper", gid=f"gripper-{g.gripper}")
+            pts.append(g.boxes_W.reshape(-1, 3))
         top.set_aspect("equal", adjustable="datalim")
         top.set_xlabel("x (m)")
         top.set_ylabel("y (m)")

@@ -17,7 +17,7 @@ import plotly.io as pio
 import plotly.offline
 from plotly.subplots import make_subplots
 
-from grasptrace.report.data import GraspScene, ObjectScene, Spectrogram, capsule_mesh
+from grasptrace.report.data import BOX_TRIANGLES, GraspScene, ObjectScene, Spectrogram, capsule_mesh
 
 __all__ = ["plotly_js", "figure_html", "grasp_figure", "object_figure", "spectrogram_figure"]
 
@@ -26,6 +26,7 @@ SKIN_GHOST = "rgb(140,140,153)"
 OBJECT = "rgb(90,140,217)"
 CONTACT = "rgb(214,39,40)"
 POSE_COLORS = {"before": "#1f77b4", "predicted": "#ff7f0e", "refined": "#2ca02c"}
+GRIPPER_COLORS = {"parallel_jaw": "rgb(214,39,40)", "three_finger": "rgb(148,103,189)"}
 _CONFIG = {"displaylogo": False, "responsive": True}
 
 
@@ -244,6 +245,26 @@ def object_figure(scene: ObjectScene) -> go.Figure:
                 row=1,
                 col=col,
             )
+    for g in scene.grippers:
+        # The robot's grasp on the object before the task (left) and its path (right).
+        color = GRIPPER_COLORS.get(g.gripper, "rgb(80,80,80)")
+        n = g.boxes_W.shape[0]
+        tri = (BOX_TRIANGLES[None] + 8 * np.arange(n)[:, None, None]).reshape(-1, 3)
+        v = g.boxes_W.reshape(-1, 3)
+        fig.add_trace(
+            _mesh(v, tri, color=color, opacity=0.55, name=f"{g.gripper} gripper",
+                  showlegend=True, hoverinfo="name"),
+            row=1, col=1,
+        )  # fmt: skip
+        if g.path_W is not None:
+            fig.add_trace(
+                go.Scatter3d(
+                    x=_f32(g.path_W[:, 0]), y=_f32(g.path_W[:, 1]), z=_f32(g.path_W[:, 2]),
+                    mode="lines", line={"color": color, "width": 4},
+                    name=f"{g.gripper} path", hoverinfo="name",
+                ),
+                row=1, col=2,
+            )  # fmt: skip
     fig.update_layout(
         template="none",
         height=480,
