@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from grasptrace.errors import ConfigError
 from grasptrace.profiles import (
     ProfileError,
     ProfilesConfig,
@@ -125,5 +126,5 @@ def test_bad_inputs():
         compute_profiles(np.r_[t[:-1], 3.0], pentagon(0.04, t.size), None)
     with pytest.raises(ProfileError, match="origin_W must have shape"):
         compute_profiles(t, pentagon(0.04, t.size), np.zeros((3, 3)))
-    with pytest.raises(ProfileError, match="smoothing_s"):
+    with pytest.raises(ConfigError, match="smoothing_s"):  # a bad parameter: ConfigError
         ProfilesConfig(smoothing_s=0.0)

@@ -9,6 +9,7 @@ import pathlib
 import numpy as np
 import pytest
 
+from grasptrace.errors import ConfigError
 from grasptrace.repetition import RepetitionConfig, RepetitionError, detect_repetition
 
 
@@ -159,13 +160,13 @@ def test_bad_input():
     t = np.arange(0, 20, 0.01)
     with pytest.raises(RepetitionError, match="area must have shape"):
         detect_repetition(t, np.ones(3), [])
-    with pytest.raises(RepetitionError, match="detrend"):
+    with pytest.raises(ConfigError, match="detrend"):  # a bad parameter: ConfigError
         RepetitionConfig(detrend="cubic")
     bad = np.ones(t.size)
     bad[0] = np.inf
     with pytest.raises(RepetitionError, match="finite"):
         detect_repetition(t, bad, [])
-    with pytest.raises(RepetitionError, match="method"):
+    with pytest.raises(ConfigError, match="method"):
         RepetitionConfig(method="wavelet")
     with pytest.raises(RepetitionError, match="roll must have shape"):
         detect_repetition(t, np.ones(t.size), [], roll=np.ones(4))

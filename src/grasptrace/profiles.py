@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import savgol_filter
 
-from grasptrace.errors import GrasptraceError
+from grasptrace.errors import ConfigError, GrasptraceError
 
 __all__ = [
     "ProfileError",
@@ -59,11 +59,9 @@ class ProfilesConfig:
 
     def __post_init__(self) -> None:
         if not self.smoothing_s > 0.0:
-            raise ProfileError(
-                f"ProfilesConfig.smoothing_s must be > 0 s, found {self.smoothing_s}"
-            )
+            raise ConfigError(f"ProfilesConfig.smoothing_s must be > 0 s, found {self.smoothing_s}")
         if self.smoothing_order < 1:
-            raise ProfileError(
+            raise ConfigError(
                 f"ProfilesConfig.smoothing_order must be >= 1, found {self.smoothing_order}"
             )
 

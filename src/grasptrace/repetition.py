@@ -70,7 +70,7 @@ from scipy.signal import (
     sosfiltfilt,
 )
 
-from grasptrace.errors import GrasptraceError
+from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.profiles import check_uniform_timeline
 
 __all__ = [
@@ -195,36 +195,36 @@ class RepetitionConfig:
 
     def __post_init__(self) -> None:
         if not self.window_s > 0.0:
-            raise RepetitionError(f"RepetitionConfig.window_s must be > 0 s, found {self.window_s}")
+            raise ConfigError(f"RepetitionConfig.window_s must be > 0 s, found {self.window_s}")
         if not self.max_frequency_hz > 0.0:
-            raise RepetitionError(
+            raise ConfigError(
                 f"RepetitionConfig.max_frequency_hz must be > 0, found {self.max_frequency_hz}"
             )
         if self.detrend not in ("linear", "constant", None):
-            raise RepetitionError(
+            raise ConfigError(
                 f"RepetitionConfig.detrend must be 'linear', 'constant' or None, found "
                 f"{self.detrend!r}"
             )
         if self.zero_padding < 1 or self.batch < 1 or self.ignore_low_bins < 0:
-            raise RepetitionError(
+            raise ConfigError(
                 "RepetitionConfig.zero_padding and batch must be >= 1 and ignore_low_bins >= 0, "
                 f"found {self.zero_padding}, {self.batch}, {self.ignore_low_bins}"
             )
         if self.method not in ("cycles", "paper"):
-            raise RepetitionError(
+            raise ConfigError(
                 f"RepetitionConfig.method must be 'cycles' or 'paper', found {self.method!r}"
             )
         if not self.window_cycles >= 1.0 or not 0.0 < self.extreme_fraction < 1.0:
-            raise RepetitionError(
+            raise ConfigError(
                 "RepetitionConfig.window_cycles must be >= 1 and extreme_fraction in (0, 1), "
                 f"found {self.window_cycles}, {self.extreme_fraction}"
             )
         if not self.agreement > 0.0 or not self.pause_factor > 1.0 or not self.acf_min < 1.0:
-            raise RepetitionError(
+            raise ConfigError(
                 "RepetitionConfig.agreement must be > 0, pause_factor > 1 and acf_min < 1"
             )
         if not 0.0 < self.band_relative_halfwidth < 1.0 or not 0.0 < self.envelope_fraction < 1.0:
-            raise RepetitionError(
+            raise ConfigError(
                 "RepetitionConfig.band_relative_halfwidth and envelope_fraction must be in (0, 1)"
             )
 
