@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grasptrace.hand import GLOVE18_COLUMNS, HandModel
+from grasptrace.hand import GLOVE18_COLUMNS, HandModel, glove_to_keypoints_H
 from grasptrace.simulate import grasps as G
 from grasptrace.simulate import scenes as S
 from grasptrace.simulate.choreography import Choreographer, Motion, min_jerk
@@ -33,7 +33,7 @@ from grasptrace.transforms import (
     rot_y,
     rot_z,
 )
-from grasptrace.writer import DepthImage, ObjectModel, write_recording
+from grasptrace.writer import DepthImage, KeypointStream, ObjectModel, write_recording
 
 __all__ = ["SimulationConfig", "SCENARIOS", "simulate", "simulate_suite"]
 
@@ -72,6 +72,24 @@ class SimulationConfig:
     # Grasps must keep their leaf when the contact tolerance moves by this much either way (m):
     # 0 accepts grasps on a threshold, whose label no measured hand can be expected to keep.
     label_margin_m: float = 0.0
+    # -- human variation (issue 15). The defaults leave the older scenarios as they were; the
+    # "natural" scenario draws them (``NATURAL``). Probabilities are per subtask.
+    tempo: Range = 1.0  # per-recording speed factor on top of ``speed`` (people differ)
+    # Share of the reach at which the aperture peaks: 50-80 % in reach-to-grasp studies
+    # (Jeannerod 1984; Smeets & Brenner 1999), later for small objects and slow reaches.
+    open_fraction: Range = 0.65
+    release_opening: Range = 1.0  # share of the preshape opening used to let go (1: fully)
+    p_no_stop: float = 0.0  # grasp / release without a pause (the hand keeps flowing)
+    p_straight_reach: float = 0.0  # a release runs straight into the next reach's preshape
+    p_regrasp: float = 0.0  # the same object re-grasped in place (hand lifts 3-6 cm, returns)
+    p_turn: float = 0.0  # the object turned on the table about its vertical axis, not lifted
+    p_handover_in: float = 0.0  # the first object is taken from the (unseen) other hand
+    p_handover_out: float = 0.0  # the last object is given to the (unseen) other hand
+    p_rest_on_object: float = 0.0  # the hand rests on the object before its grasp / after release
+    p_keypoints: float = 0.0  # 21 world keypoints from a camera tracker instead of glove+tracker
+    keypoint_rate_hz: Range = (25.0, 30.0)  # video hand trackers
+    keypoint_noise_m: Range = (0.002, 0.005)  # per-keypoint jitter of a video hand tracker
+    keypoint_drop_fraction: Range = (0.02, 0.08)  # frames lost (occlusion, detection failures)
 
 
 def _draw(value: Range, rng: np.random.Generator) -> float:
@@ -585,6 +603,212 @@ def _ntask(rng, cfg) -> _Build:
     return _Build(desc, Scene(tuple(objs)), motion, subs, model)
 
 
+# --------------------------------------------------------------------------------------------
+# natural demonstrations (issue 15): the ways people differ from the choreography above
+
+NATURAL: dict = {
+    "tempo": (0.7, 1.4),
+    "open_fraction": (0.5, 0.8),
+    "release_opening": (0.3, 1.0),
+    "p_no_stop": 0.35,
+    "p_straight_reach": 0.4,
+    "p_regrasp": 0.2,
+    "p_turn": 0.2,
+    "p_handover_in": 0.2,
+    "p_handover_out": 0.2,
+    "p_rest_on_object": 0.2,
+    "p_keypoints": 0.35,
+    "hand_length": (0.16, 0.22),
+    "hand_breadth": (0.072, 0.096),
+    "drop_fraction": (0.0, 0.05),
+}
+"""Overrides the "natural" scenario applies (unless given explicitly)."""
+
+
+def _chance(p: float, rng: np.random.Generator) -> bool:
+    """A Bernoulli draw that consumes no random number when ``p`` is 0 (reproducibility)."""
+    return bool(p > 0.0 and rng.random() < p)
+
+
+def _natural_release(ch, grasp, rng, speed, relaxed, cfg, *, flow: bool, straight: bool):
+    """Let go: the fingers open (fully or only enough to free the object), then the hand
+    leaves; with ``flow`` the withdrawal starts as the fingers open; with ``straight`` the hand
+    stays for the next reach (which opens the fingers into its own preshape)."""
+    f = _draw(cfg.release_opening, rng)
+    g_rel = grasp.glove + f * (grasp.open_glove - grasp.glove)
+    if straight:
+        ch.glove_to(g_rel, rng.uniform(0.12, 0.25) / speed, still=True)
+        return
+    T = ch.T_W_H.copy()
+    T[:3, 3] += -rng.uniform(0.05, 0.08) * grasp.approach_W + np.array(
+        [0, 0, rng.uniform(0.04, 0.07)]
+    )
+    if flow:
+        # Opening and withdrawal overlap: the hand never pauses at the release.
+        ch.glove_to(g_rel, rng.uniform(0.06, 0.1) / speed, still=False)
+        ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (g_rel + relaxed))
+    else:
+        ch.glove_to(g_rel, rng.uniform(0.15, 0.3) / speed, still=True)
+        ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (g_rel + relaxed))
+
+
+def _natural(rng, cfg) -> _Build:
+    """2-4 subtasks on 2-3 objects with the variations of :data:`NATURAL` drawn per subtask."""
+    leaves = [
+        "volar.cylindrical.type2",
+        "nonvolar.fingertip.prismatic.4",
+        "volar.spherical",
+        "nonvolar.fingertip.circular.disc",
+    ]
+    speed = cfg.speed * _draw(cfg.tempo, rng)
+    k = int(rng.integers(2, 4))
+    chosen = list(rng.choice(len(leaves), size=k, replace=False))
+    shapes = [_object_for_leaf(leaves[i], rng, name=f"obj{j}") for j, i in enumerate(chosen)]
+    objs = []
+    for s in shapes:
+        T = S.place_on_table([s], rng, region=((-0.25, 0.2), (0.02, 0.25)), gap=0.1, fixed=objs)[0]
+        T = make_transform(rot_z(np.pi / 2 + rng.uniform(-0.4, 0.4)), T[:3, 3])
+        objs.append(PlacedObject(s, T))
+    scene = Scene(tuple(objs))
+    model = HandModel(
+        hand_length=_draw(cfg.hand_length, rng), hand_breadth=_draw(cfg.hand_breadth, rng)
+    )
+    relaxed = _relaxed(rng)
+    n_sub = int(rng.integers(2, 5))
+    # The plan: which object each subtask moves and how.
+    plan = []
+    for i in range(n_sub):
+        kind = "pick"
+        if i > 0 and _chance(cfg.p_regrasp, rng):
+            kind = "regrasp"
+        elif _chance(cfg.p_turn, rng):
+            kind = "turn"
+        j = plan[-1][0] if kind == "regrasp" else i % k
+        plan.append([j, kind])
+    handover_in = _chance(cfg.p_handover_in, rng) and plan[0][1] == "pick"
+    handover_out = _chance(cfg.p_handover_out, rng) and plan[-1][1] == "pick"
+    rest_before = _chance(cfg.p_rest_on_object, rng) and not handover_in
+    rest_after = _chance(cfg.p_rest_on_object, rng) and not handover_out
+
+    ch = Choreographer(
+        _rest_pose(rng), relaxed, {o.shape.name: o.T_W_O for o in scene.objects}, cfg.fine_rate_hz
+    )
+    subs = []
+    for i, (j, kind) in enumerate(plan):
+        name = shapes[j].name
+        leaf = leaves[chosen[j]]
+        obj = scene.get(name)
+        grasp = synthesize_grasp(leaf, scene, name, model, rng, label_margin=cfg.label_margin_m)
+        flow_g = _chance(cfg.p_no_stop, rng)
+        flow_r = _chance(cfg.p_no_stop, rng)
+        straight = i < n_sub - 1 and _chance(cfg.p_straight_reach, rng)
+        open_fraction = _draw(cfg.open_fraction, rng)
+        T_grasp, approach, T_obj0 = grasp.T_W_H, grasp.approach_W, obj.T_W_O.copy()
+        if i == 0:
+            if rest_before:
+                # The recording starts with the hand lying open on the object.
+                T0 = T_grasp.copy()
+                T0[:3, 3] += -0.01 * approach
+                ch = Choreographer(
+                    T0, grasp.open_glove, {o.shape.name: o.T_W_O for o in scene.objects},
+                    cfg.fine_rate_hz,
+                )  # fmt: skip
+                ch.hold(rng.uniform(0.8, 1.5) / speed)
+            else:
+                ch.hold(rng.uniform(0.6, 1.0) / speed)
+            if handover_in:
+                # The other hand (unseen) lifts the object and holds it out in the air.
+                lift = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.12, -0.05), 0.0])
+                lift[2] = rng.uniform(0.12, 0.2)
+                tt = np.arange(1, int(round(1.2 / speed / ch.dt)) + 1) * ch.dt
+                s = min_jerk(tt / tt[-1])
+                P = np.repeat(T_obj0[None], len(tt), 0)
+                P[:, :3, 3] += s[:, None] * lift
+                ch.explicit(name, tt, np.repeat(ch.glove[None], len(tt), 0), P)
+                shift = make_transform(np.eye(3), lift)
+                T_grasp = shift @ T_grasp
+                T_obj0 = P[-1].copy()
+        if rest_before and i == 0:
+            t_grasp = ch.time + rng.uniform(0.25, 0.4) / speed
+            ch.move(T_grasp, t_grasp - ch.time, glove_target=grasp.glove, still=True)
+        else:
+            d = np.linalg.norm(T_grasp[:3, 3] - ch.T_W_H[:3, 3])
+            short = kind == "regrasp" or d < 0.1
+            t_grasp = ch.reach(
+                T_grasp,
+                grasp.open_glove,
+                grasp.glove,
+                approach,
+                (rng.uniform(0.6, 0.9) if short else rng.uniform(1.0, 1.6)) / speed,
+                pregrasp_m=0.03 if short else 0.08,
+                open_fraction=open_fraction,
+                close_lag=(rng.uniform(0.03, 0.08) if flow_g else rng.uniform(0.15, 0.3)) / speed,
+            )
+        if not flow_g:
+            ch.hold(rng.uniform(0.15, 0.45) / speed, still=True)
+        T_H_O = invert_transform(T_grasp) @ T_obj0
+        others = [o for o in scene.objects if o.shape.name != name]
+        if kind == "turn":
+            yaw = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 1.5)
+            c = obj.T_W_O[:3, 3]
+            T_after = make_transform(rot_z(yaw) @ obj.T_W_O[:3, :3], c)
+            ch.move(T_after @ invert_transform(T_H_O), rng.uniform(1.0, 1.8) / speed, carry=name)
+        else:
+            xy = S.free_spot(obj.shape, obj.T_W_O[:2, 3], (0.15, 0.25), others, rng)
+            if kind == "regrasp":
+                xy = S.free_spot(obj.shape, obj.T_W_O[:2, 3], (0.1, 0.18), others, rng)
+            T_after = _place_pose(obj, xy, rng)
+            tallest = max([o.shape.height for o in others], default=0.0)
+            lift = max(rng.uniform(0.06, 0.1), tallest + 0.03)
+            if handover_out and i == n_sub - 1:
+                # Hold the object out in the air; the other hand takes it and sets it down.
+                T_air = T_obj0.copy()
+                T_air[:3, 3] += [rng.uniform(-0.05, 0.05), rng.uniform(-0.1, 0.0), 0.0]
+                T_air[2, 3] += rng.uniform(0.12, 0.2)
+                ch.move(T_air @ invert_transform(T_H_O), rng.uniform(1.2, 1.8) / speed, carry=name)
+            else:
+                ch.move(
+                    T_after @ invert_transform(T_H_O), rng.uniform(1.4, 2.2) / speed,
+                    carry=name, lift_m=lift,
+                )  # fmt: skip
+        if not flow_r:
+            ch.hold(rng.uniform(0.15, 0.4) / speed, still=True)
+        t_release = ch.time
+        if handover_out and i == n_sub - 1:
+            f = _draw(cfg.release_opening, rng)
+            ch.glove_to(grasp.glove + f * (grasp.open_glove - grasp.glove), 0.2 / speed)
+            P0 = ch.object_pose_now(name)
+            tt = np.arange(1, int(round(1.2 / speed / ch.dt)) + 1) * ch.dt
+            s = min_jerk(tt / tt[-1])[:, None]
+            P = np.repeat(P0[None], len(tt), 0)
+            P[:, :3, 3] = (1 - s) * P0[:3, 3] + s * T_after[:3, 3]
+            P[:, :3, :3] = T_after[:3, :3]
+            ch.explicit(name, tt, np.repeat(ch.glove[None], len(tt), 0), P)
+            T = ch.T_W_H.copy()
+            T[:3, 3] += [0.0, -rng.uniform(0.05, 0.1), rng.uniform(0.02, 0.05)]
+            ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (ch.glove + relaxed))
+        elif rest_after and i == n_sub - 1:
+            # The fingers let go and the hand stays lying on the object to the end.
+            f = _draw(cfg.release_opening, rng)
+            g_rel = grasp.glove + f * (grasp.open_glove - grasp.glove)
+            ch.glove_to(g_rel, rng.uniform(0.2, 0.35) / speed, still=True)
+        else:
+            _natural_release(ch, grasp, rng, speed, relaxed, cfg, flow=flow_r, straight=straight)
+        subs.append(_Subtask(name, leaf, t_grasp, t_release, T_obj0, grasp))
+        scene = scene.replaced(name, ch.object_pose_now(name))
+        if i < n_sub - 1 and not straight and plan[i + 1][1] != "regrasp":
+            ch.hold(rng.uniform(0.2, 0.8) / speed)  # a regrasp re-reaches from the lifted hand
+    if rest_after:
+        ch.hold(rng.uniform(1.0, 2.0) / speed, still=True)
+    else:
+        ch.move(_rest_pose(rng), rng.uniform(1.0, 1.4) / speed, glove_target=relaxed)
+        ch.hold(rng.uniform(0.5, 0.9) / speed)
+    motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
+    kinds = ", ".join(kd for _, kd in plan)
+    desc = f"natural {n_sub}-task on {k} objects ({kinds})"
+    return _Build(desc, Scene(tuple(objs)), motion, subs, model)
+
+
 _BUILDERS: dict[str, tuple[str, Callable]] = {
     "paper-cylinder": (
         "cylinder picked up with a coal-hammer power grasp, placed ~20 cm away",
@@ -605,6 +829,17 @@ for _leaf in G.LEAVES:
         f"one pick-and-place (or touch) with a {_leaf} grasp",
         _leaf_scenario(_leaf),
     )
+
+# The random stream of a scenario is keyed by its place in this (frozen) order, so that adding
+# a scenario leaves the recordings of the older ones unchanged.
+_STREAM_KEYS = tuple(sorted(_BUILDERS))
+_BUILDERS["natural"] = (
+    "2-4 subtasks with people's variations: late or early aperture peaks, releases into the "
+    "next reach, partial openings, regrasps in place, turns on the table, handovers, no stops, "
+    "keypoint input",
+    _natural,
+)
+_STREAM_KEYS += ("natural",)
 
 SCENARIOS: dict[str, str] = {k: v[0] for k, v in _BUILDERS.items()}
 
@@ -659,6 +894,29 @@ def _render(scene: Scene, poses: dict, intr, T_W_C, rng, cfg, noise, dropout) ->
         dropout=dropout,
         depth_scale=0.0001,
     )
+
+
+def _keypoint_stream(m: Motion, model: HandModel, cfg: SimulationConfig, rng):
+    """21 world keypoints as a video hand tracker reports them: 25-30 Hz with clock jitter,
+    millimetres of independent jitter per keypoint, and frames lost to occlusion in bursts."""
+    rate = _draw(cfg.keypoint_rate_hz, rng)
+    sigma = _draw(cfg.keypoint_noise_m, rng)
+    drop = _draw(cfg.keypoint_drop_fraction, rng)
+    t = np.arange(m.t[0] + rng.uniform(0.0, 0.1), m.t[-1], 1.0 / rate)
+    t = t + rng.normal(0.0, 0.003, t.size)  # frame timestamps jitter by a few ms
+    t = np.sort(t[(t > m.t[0]) & (t < m.t[-1])])
+    idx = np.clip(np.searchsorted(m.t, t), 0, m.t.size - 1)
+    kp_H = glove_to_keypoints_H(m.glove[idx], model)
+    kp = np.einsum("nij,nkj->nki", m.T_W_H[idx, :3, :3], kp_H) + m.T_W_H[idx, None, :3, 3]
+    kp = kp + rng.normal(0.0, sigma, kp.shape)
+    # Bursts of lost frames: starts drawn uniformly, lengths of 1-6 frames.
+    lost = np.zeros(t.size, dtype=bool)
+    while lost.mean() < drop:
+        a = int(rng.integers(1, t.size))
+        lost[a : a + int(rng.integers(1, 7))] = True
+    kp[lost] = np.nan
+    info = {"keypoint_rate_hz": rate, "keypoint_noise_m": sigma, "keypoint_drop_fraction": drop}
+    return KeypointStream(t, kp, units="m"), info
 
 
 def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: SimulationConfig, seed: int):
@@ -783,12 +1041,19 @@ def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: Simulatio
         "glove_trajectory_file": "truth/glove.csv",
         "fine_rate_hz": cfg.fine_rate_hz,
     }
+    keypoints = None
+    if _chance(cfg.p_keypoints, rng):
+        keypoints, kp_noise = _keypoint_stream(m, model, cfg, rng)
+        glove = tracker = None
+        noise.update(kp_noise)
+        truth["input"] = "keypoints"
     return dict(
         hand="right",
         description=build.description,
         subject={"hand_length": model.hand_length, "hand_breadth": model.hand_breadth},
         glove=glove,
         tracker=tracker,
+        keypoints=keypoints,
         range_images=images,
         objects=objects,
         truth=truth,
@@ -835,8 +1100,10 @@ def simulate(
     """
     if scenario not in _BUILDERS:
         raise SimulationError(f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}")
+    if scenario == "natural":
+        overrides = {**NATURAL, **overrides}
     cfg = _config(overrides)
-    rng = np.random.default_rng([int(seed), sorted(_BUILDERS).index(scenario)])
+    rng = np.random.default_rng([int(seed), _STREAM_KEYS.index(scenario)])
     build = _BUILDERS[scenario][1](rng, cfg)
     kwargs = _assemble(scenario, build, rng, cfg, seed)
     return write_recording(Path(out_dir), overwrite=overwrite, **kwargs)
@@ -846,8 +1113,10 @@ def simulate_suite(
     out_root, n: int, *, seed: int = 0, scenarios=None, overwrite: bool = False, **overrides
 ) -> list[Path]:
     """``n`` randomized recordings cycling through ``scenarios`` (default: all), seeds
-    ``seed``, ``seed + 1``, ...; folders ``<out_root>/<scenario>-<seed>``."""
-    names = sorted(SCENARIOS) if scenarios is None else list(scenarios)
+    ``seed``, ``seed + 1``, ...; folders ``<out_root>/<scenario>-<seed>``. The default
+    cycles every scenario but "natural" (kept out so that older suites stay the same)."""
+    # The default is the scenarios older than "natural", so that old suites stay the same.
+    names = sorted(_STREAM_KEYS[:-1]) if scenarios is None else list(scenarios)
     out = []
     for i in range(n):
         sc = names[i % len(names)]
