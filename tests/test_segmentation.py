@@ -10,6 +10,8 @@ release time when the fingers start to open. The benchmark reuses this generator
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pytest
 
@@ -398,7 +400,30 @@ def test_area_only_n_task():
 
 # ---------------------------------------------------------------- simulator and real recording
 
-PILLOW_TSV = "/work/shared/data/qualisys-hand-pillow/recording.tsv"
+# ../shared/data beside the repository's root (never an absolute path).
+PILLOW_TSV = str(
+    pathlib.Path(__file__).resolve().parents[1].parent
+    / "shared"
+    / "data"
+    / "qualisys-hand-pillow"
+    / "recording.tsv"
+)
+# Hand-checked grasp and release times of the pillow recording's 21 cycles, s. How they were
+# obtained (issue 15): from the raw markers, not from grasptrace's keypoints or profiles, the
+# mean distance from the thumb-tip marker to the four finger-tip markers (the grip aperture),
+# the speed of the hand triad's centre (Savitzky-Golay, 0.21 s) and its distance to the pillow
+# triad were plotted in 10 s windows with a 0.1 s grid and read by eye. Grasp: where the
+# aperture stops falling (the end of its steep closing, the hand near the pillow and slowing
+# below 0.05 m/s); release: where it starts to rise again. Where markers were lost while the
+# hand was closed (straight segments of the aperture, e.g. 20.55-21.05 s, 45.2-45.75 s) the
+# grasp is read at the start of the gap and the release at its end: the truth there is only
+# known to lie inside the gap. Reading error about +-0.05 s elsewhere.
+# fmt: off
+PILLOW_GRASPS = (3.05, 6.50, 8.90, 11.78, 15.20, 18.05, 20.55, 23.40, 26.20, 28.95, 31.40,
+                 34.15, 36.75, 39.45, 42.55, 45.20, 48.15, 51.15, 53.80, 56.65, 59.45)
+PILLOW_RELEASES = (3.85, 6.58, 9.05, 12.20, 15.40, 18.15, 21.05, 23.60, 26.30, 29.10, 31.55,
+                   34.35, 37.00, 39.80, 42.85, 45.75, 48.50, 51.40, 54.05, 56.90, 59.60)
+# fmt: on
 
 
 @pytest.fixture(scope="session")
@@ -475,6 +500,16 @@ def test_pillow_recording_has_21_grasp_release_cycles(pillow_profiles):
     r = np.array([s.release_time for s in seg.subtasks])
     assert np.all(r >= g) and np.all(g[1:] > r[:-1])
     assert 2.0 < np.median(np.diff(g)) < 3.5  # one cycle about every 2.8 s
+
+
+def test_pillow_hand_checked_grasps_and_releases_within_0_3_s(pillow_profiles):
+    # Issue 15: every hand-checked grasp and release found within 0.3 s, no extra subtasks.
+    seg = segment(pillow_profiles)
+    assert seg.n == len(PILLOW_GRASPS)
+    g = np.array([s.grasp_time for s in seg.subtasks])
+    r = np.array([s.release_time for s in seg.subtasks])
+    assert np.max(np.abs(g - PILLOW_GRASPS)) <= 0.3
+    assert np.max(np.abs(r - PILLOW_RELEASES)) <= 0.3
 
 
 def test_simulated_screw_repetition_and_none_for_pick_and_place(sim_profiles):
