@@ -49,6 +49,106 @@ def match_repetition(rep, truth):
     return tp, fp, fn, ferr, cyc
 
 
+def natural_profiles(seeds, work: Path, *, verbose: bool = False) -> list[dict]:
+    """Simulate the "natural" scenario for ``seeds`` (cached under ``work``) and return each
+    recording's motion profiles and true breakpoints; seeds the simulator cannot build (no
+    grasp of a drawn object for the drawn hand) are left out and listed in ``skipped``."""
+    import json
+    import time
+
+    from grasptrace.io import load_recording
+    from grasptrace.simulate import SimulationError, simulate
+    from grasptrace.track import hand_track
+
+    out = []
+    for seed in seeds:
+        cache = work / f"natural-{seed}.npz"
+        if not cache.exists():
+            t0 = time.perf_counter()
+            bundle = work / f"natural-{seed}"
+            try:
+                simulate("natural", bundle, seed=seed, image_width=80, image_height=60,
+                         overwrite=True)  # fmt: skip
+            except SimulationError as exc:
+                np.savez(cache, skipped=str(exc))
+                continue
+            t_sim = time.perf_counter() - t0
+            rec = load_recording(bundle)
+            track = hand_track(rec)
+            origin = track.origin_W if track.global_motion else None
+            p = compute_profiles(track.t, track.tips_W, origin)
+            np.savez(
+                cache,
+                t=p.t,
+                area=p.area,
+                speed=np.zeros(0) if p.speed is None else p.speed,
+                finger_motion=p.finger_motion,
+                truth=json.dumps(rec.truth),
+                t_sim=t_sim,
+            )
+            if verbose:
+                print(f"simulated {seed} in {t_sim:.1f} s", flush=True)
+        d = np.load(cache)
+        if "skipped" in d:
+            out.append({"seed": seed, "skipped": str(d["skipped"])})
+            continue
+        truth = json.loads(str(d["truth"]))
+        out.append(
+            {
+                "seed": seed,
+                "t": d["t"],
+                "area": d["area"],
+                "speed": d["speed"] if d["speed"].size else None,
+                "finger_motion": d["finger_motion"],
+                "truth": truth["subtasks"],
+                "description": truth["description"],
+                "input": truth.get("input", "glove"),
+                "t_sim": float(d["t_sim"]),
+            }
+        )
+    return out
+
+
+def score_natural(rows, *, match_s: float = 1.0) -> str:
+    """Subtask count and breakpoint errors of (recording, segmentation) pairs; a found grasp
+    matches the nearest unmatched true grasp within ``match_s``."""
+    rows = [(r, s) for r, s in rows if "skipped" not in r]
+    exact = sum(s.n == len(r["truth"]) for r, s in rows)
+    ge, re_, n_true, n_found, n_match = [], [], 0, 0, 0
+    for r, seg in rows:
+        true = r["truth"]
+        n_true += len(true)
+        n_found += seg.n
+        used = set()
+        for s in seg.subtasks:
+            cand = [
+                (abs(s.grasp_time - tr["grasp_time"]), k)
+                for k, tr in enumerate(true)
+                if k not in used and abs(s.grasp_time - tr["grasp_time"]) <= match_s
+            ]
+            if not cand:
+                continue
+            _, k = min(cand)
+            used.add(k)
+            n_match += 1
+            ge.append(abs(s.grasp_time - true[k]["grasp_time"]))
+            if s.release_time is not None:
+                re_.append(abs(s.release_time - true[k]["release_time"]))
+            else:
+                re_.append(float("inf"))  # a release missed counts as an unbounded error
+    ge, re_ = np.array(ge), np.array(re_)
+
+    def q(x, p):
+        return float(np.percentile(x, p)) if x.size else float("nan")
+
+    return (
+        f"recordings {len(rows)}; exact subtask count {exact}/{len(rows)} "
+        f"({exact / max(len(rows), 1):.1%}); subtasks true {n_true}, found {n_found}, matched "
+        f"{n_match}\ngrasp |error| median {q(ge, 50):.3f} s, p90 {q(ge, 90):.3f} s; release "
+        f"|error| median {q(re_, 50):.3f} s, p90 {q(re_, 90):.3f} s (matched subtasks)"
+    )
+
+
 def main():
     rng = np.random.default_rng(2024)
     task = make_task(rng, n_subtasks=36, screw=True)

@@ -32,7 +32,8 @@ Hold and release (rule 3). While an object is held the fingers rest on it: the a
 further (more than ``hold_max_closing`` below the held area means the "grasp" was a pause of
 relaxing fingers). The first opening that lifts the area ``release_area_rise`` above the held
 area (both relative to at least ``area_reference_fraction`` of the preshape peak) is examined:
-the hand travelling more than ``release_max_travel_m`` during it makes it a reach's preshape
+the hand travelling more than ``release_max_travel_m`` from its onset until the area reaches
+the release level makes it a reach's preshape
 (the closure before it was no grasp); the hand then departing at least ``depart_min_travel_m``
 before the fingers close back (or the fingers staying open to the end) makes it the release,
 at its onset (refined on the area rate smoothed over ``onset_smoothing_s``); otherwise it is a
@@ -129,6 +130,20 @@ class SegmentationConfig:
         [ours] after a release, a grasp completes an approach: at least this fraction of the
         path of the movement that ends at the grasp precedes the closure (the grip closes
         late in a reach). Fingers relaxing as the hand departs close throughout its movement.
+    approach_min_travel_m : float
+        [ours] ... and the hand travels at least this far in that movement, m: a new grasp
+        after a release needs the hand to have gone somewhere (even a regrasp in place lifts
+        the hand a few cm and brings it back); without it a wiggle of the fingers (sensor
+        noise) after a release would read as a grasp.
+    closure_min_drop : float
+        [ours] the closing run of a grasp lowers the area by at least this fraction of the
+        area just before it (a hand closing onto an object; the jitter of a still hand's
+        tracked fingertips only ripples the area).
+    stop_window_s : float
+        [ours] the hand has stopped at the grasp when its least speed within this window
+        around the grasp frame is below the stop speed: a tracker's frame-to-frame jitter
+        makes a still hand read as moving on single frames, and a hand that grasps without
+        pausing is still only for a moment.
     hold_reference_s : float
         [ours] duration after the grasp over which the held area is measured, s.
     hold_max_closing : float
@@ -141,9 +156,12 @@ class SegmentationConfig:
         fraction of the preshape peak area: a tight grasp's fingertip polygon nearly
         collapses, and sensor noise alone changes a tiny area by 10 %.
     release_max_travel_m : float
-        [ours] at a release the fingers let go while the hand is at the object (it may start
-        to withdraw): an opening during which the hand travels farther than this is the
-        preshape of a reach, m, and the closure before it was no grasp.
+        [ours] at a release the fingers let go while the hand is still at the object: from
+        the opening's onset until the area first reaches the release level the hand travels
+        at most this far, m (then it may withdraw, or run straight into the next reach while
+        the fingers go on opening into its preshape). An opening that reaches the release
+        level only with the hand already on its way is the preshape of a reach, and the
+        closure before it was no grasp (fingers relaxing at a pause).
     depart_min_travel_m : float
         [ours] after a release the hand departs: it travels at least this far before the
         fingers close back to the held area, m; an opening without such a departure is a
@@ -186,9 +204,12 @@ class SegmentationConfig:
     hold_reference_s: float = 0.3
     onset_smoothing_s: float = 0.15
     approach_open_fraction: float = 0.3
+    approach_min_travel_m: float = 0.02
+    closure_min_drop: float = 0.1
+    stop_window_s: float = 0.2
     hold_max_closing: float = 0.25
     area_reference_fraction: float = 0.5
-    release_max_travel_m: float = 0.15
+    release_max_travel_m: float = 0.008
     depart_min_travel_m: float = 0.03
     transport_min_travel_m: float = 0.05
     require_transport: bool = False
@@ -205,6 +226,7 @@ class SegmentationConfig:
             "hold_max_closing",
             "area_reference_fraction",
             "approach_open_fraction",
+            "closure_min_drop",
         ):
             value = getattr(self, name)
             if not 0.0 < value < 1.0:
@@ -224,6 +246,8 @@ class SegmentationConfig:
             "release_max_travel_m",
             "depart_min_travel_m",
             "transport_min_travel_m",
+            "approach_min_travel_m",
+            "stop_window_s",
         ):
             value = getattr(self, name)
             if not value > 0.0:
@@ -371,6 +395,17 @@ class _Signals:
         k = int(np.argmax(after)) if after.any() else self.n - 1 - strong
         return strong + k
 
+    def closure_onset(self, run: np.ndarray) -> int:
+        """Where the fingers start closing: back from the run's strong part to where the
+        closing rate falls below ``edge_rate_fraction`` of its peak (the run itself starts
+        only once the rate exceeds ``run_rate_threshold``, late for a slow closure)."""
+        s, e = int(run[0]), int(run[1])
+        seg = self.r[s : e + 1]
+        peak = float(seg.min())
+        strong = s + int(np.flatnonzero(seg <= 0.5 * peak)[0])
+        idx = np.flatnonzero(self.r[: strong + 1] >= self.cfg.edge_rate_fraction * peak)
+        return int(idx[-1]) if idx.size else 0
+
     def opening_onset(self, run: np.ndarray) -> int:
         s, e = int(run[0]), int(run[1])
         seg = self.r[s : e + 1]
@@ -397,6 +432,12 @@ def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
     a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
     if sig.area[i_end] > (1.0 - cfg.grasp_area_drop) * a_peak:
         return None
+    # The closure itself must be a closing of the hand, not a ripple: fingers closing onto an
+    # object close through a good part of their aperture within one movement, while sensor
+    # jitter (a video tracker's keypoints) only ripples the area of a still hand.
+    s0 = max(int(run[0]) - int(round(cfg.run_merge_gap_s / sig.dt)), i_from)
+    if sig.area[i_end] > (1.0 - cfg.closure_min_drop) * float(sig.area[s0 : i_end + 1].max()):
+        return None
     if sig.speed is None:
         return i_end
     v = sig.speed
@@ -406,20 +447,25 @@ def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
     if v_ref <= 0.0:
         return i_end
     after = v[k_peak:]
-    stopped = np.flatnonzero(after <= cfg.stop_speed_fraction * v_ref)
+    # Stopped: slow relative to the approach, or within the sensor's speed noise (a hand that
+    # was already at the object has no approach speed to compare with, and a 25-30 Hz
+    # keypoint tracker's jitter alone reads as a few cm/s).
+    v_stop = max(cfg.stop_speed_fraction * v_ref, cfg.arrival_noise_factor * sig.v_floor)
+    stopped = np.flatnonzero(after <= v_stop)
     if not stopped.size:
         return None
     i_stop = k_peak + int(stopped[0])
     if sig.t[i_stop] > sig.t[i_end] + cfg.arrival_window_s:
         return None
     thr = max(cfg.arrival_speed_fraction * v_ref, cfg.arrival_noise_factor * sig.v_floor)
-    thr = min(thr, cfg.stop_speed_fraction * v_ref)
+    thr = min(thr, v_stop)
     arrived = np.flatnonzero(after <= thr)
     i_arr = k_peak + int(arrived[0]) if arrived.size else i_stop
     # The arrival counts only if it comes soon after the fingers closed (else noise holds v up).
     limit = i_end + int(round(cfg.arrival_window_s / sig.dt))
     i_grasp = max(i_end, min(i_arr, limit))
-    if v[i_grasp] > cfg.stop_speed_fraction * v_ref:
+    k = max(int(round(0.5 * cfg.stop_window_s / sig.dt)), 0)
+    if float(v[max(i_grasp - k, 0) : i_grasp + k + 1].min()) > v_stop:
         return None  # the hand is moving again (or not yet stopped) when the fingers close
     return i_grasp
 
@@ -471,7 +517,13 @@ def _follow_hold(sig: _Signals, i_g: int, a_peak: float) -> tuple[str, int | Non
         i_on = max(sig.opening_onset(run), k_free)
         if float(sig.area[i_g : i_on + 1].min()) < floor:
             return "drift", None, i_on
-        if path[e] - path[i_on] > cfg.release_max_travel_m:
+        # The hand's travel while the fingers open *enough to let go*: from the opening's
+        # onset until the area first reaches the release level. A release may run straight
+        # into the next reach, whose preshape keeps the fingers opening for most of it; only
+        # the part of the opening before the object is free belongs to the release.
+        i_lvl = lo + int(np.argmax(sig.area[lo : e + 1] >= level))
+        i_lvl = max(i_lvl, i_on)
+        if path[i_lvl] - path[i_on] > cfg.release_max_travel_m:
             return "preshape", None, e
         # Depart: the hand leaves before the fingers close back onto the object (the area
         # falls below the release level again after the opening's top). Fingers that stay
@@ -502,11 +554,11 @@ def _ends_an_approach(sig: _Signals, i_from: int, run: np.ndarray, i_g: int) -> 
     ``approach_open_fraction`` of its path must precede the closure.
     """
     v = sig.speed
-    c0 = int(run[0])
+    c0 = max(sig.closure_onset(run), i_from)
     still = np.flatnonzero(v[i_from : c0 + 1] <= sig.cfg.arrival_noise_factor * sig.v_floor)
     m0 = i_from + int(still[-1]) if still.size else i_from
     total = sig.path[i_g] - sig.path[m0]
-    if total <= 0.0:
+    if total < sig.cfg.approach_min_travel_m:
         return False  # the hand did not move between the release and the closure
     return bool(sig.path[c0] - sig.path[m0] >= sig.cfg.approach_open_fraction * total)
 
