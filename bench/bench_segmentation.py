@@ -1,6 +1,14 @@
 """Benchmark: segmentation and repetition on a 10-minute 100 Hz synthetic recording.
 
 Run: .venv/bin/python bench/bench_segmentation.py
+     .venv/bin/python bench/bench_segmentation.py --natural 2400000-2400049 --work /tmp/issue15/eval
+
+``--natural`` runs issue 15's suite instead: the simulator's "natural" scenario (people's
+variations: aperture peaks at 50-80 % of the reach, releases into the next reach, partial
+openings, regrasps in place, turns on the table, handovers, grasps and releases without a stop,
+the hand resting on an object, 25-30 Hz keypoint input with dropouts, hand sizes and tempi),
+simulated once and cached in ``--work``. Evaluation seeds are 2400000+; tuning seeds 2500000+
+(tools/issue15_natural.py).
 
 The recording comes from the synthetic task generator of tests/test_segmentation.py (minimum-jerk
 hand moves, fingertip aperture model, white sensor noise), not from grasptrace.simulate. Prints
@@ -149,7 +157,56 @@ def score_natural(rows, *, match_s: float = 1.0) -> str:
     )
 
 
+def natural_suite(seeds, work: Path, *, simulate_only: bool = False) -> None:
+    """Issue 15: the "natural" simulator scenario (people's variations) on ``seeds``."""
+    import time
+
+    from grasptrace.segmentation import segment_arrays
+
+    recs = natural_profiles(seeds, work, verbose=True)
+    skipped = [r["seed"] for r in recs if "skipped" in r]
+    recs = [r for r in recs if "skipped" not in r]
+    t_sim = [r["t_sim"] for r in recs]
+    print(
+        f"natural suite, seeds {seeds[0]}-{seeds[-1]}: {len(recs)} recordings "
+        f"({sum(r['input'] == 'keypoints' for r in recs)} with keypoint input), "
+        f"{sum(len(r['truth']) for r in recs)} subtasks; simulation (80 x 60 images) median "
+        f"{np.median(t_sim):.1f} s per recording; seeds the simulator could not build: {skipped}"
+    )
+    if simulate_only:
+        return
+    rows, t_seg = [], []
+    for r in recs:
+        t0 = time.perf_counter()
+        seg = segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])
+        t_seg.append(time.perf_counter() - t0)
+        rows.append((r, seg))
+    print(score_natural(rows))
+    print(f"segment_arrays: median {np.median(t_seg) * 1e3:.1f} ms per recording")
+    kinds = {}
+    for r, seg in rows:
+        for kind in ("turn", "regrasp", "keypoints"):
+            if kind in r["description"] or r["input"] == kind:
+                kinds.setdefault(kind, []).append((r, seg))
+    for kind, sub in sorted(kinds.items()):
+        n_ok = sum(seg.n == len(r["truth"]) for r, seg in sub)
+        print(f"  recordings with {kind}: exact count {n_ok}/{len(sub)}")
+
+
 def main():
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--natural", default="", help="seed range a-b of the natural suite")
+    ap.add_argument("--work", default="/tmp/issue15/eval")
+    ap.add_argument("--simulate-only", action="store_true")
+    args = ap.parse_args()
+    if args.natural:
+        lo, hi = (int(x) for x in args.natural.split("-"))
+        work = Path(args.work)
+        work.mkdir(parents=True, exist_ok=True)
+        natural_suite(list(range(lo, hi + 1)), work, simulate_only=args.simulate_only)
+        return
     rng = np.random.default_rng(2024)
     task = make_task(rng, n_subtasks=36, screw=True)
     t = task["t"]

@@ -555,7 +555,12 @@ def _ends_an_approach(sig: _Signals, i_from: int, run: np.ndarray, i_g: int) -> 
     """
     v = sig.speed
     c0 = max(sig.closure_onset(run), i_from)
-    still = np.flatnonzero(v[i_from : c0 + 1] <= sig.cfg.arrival_noise_factor * sig.v_floor)
+    thr = sig.cfg.arrival_noise_factor * sig.v_floor
+    # The movement is the last one before the closure's onset: a hand that arrived before
+    # its fingers began to close (a slow, careful grasp) is still at the onset.
+    moving = np.flatnonzero(v[i_from : c0 + 1] > thr)
+    c_move = i_from + int(moving[-1]) if moving.size else c0
+    still = np.flatnonzero(v[i_from : c_move + 1] <= thr)
     m0 = i_from + int(still[-1]) if still.size else i_from
     total = sig.path[i_g] - sig.path[m0]
     if total < sig.cfg.approach_min_travel_m:
