@@ -60,22 +60,29 @@ def match_repetition(rep, truth):
 def natural_profiles(seeds, work: Path, *, verbose: bool = False) -> list[dict]:
     """Simulate the "natural" scenario for ``seeds`` (cached under ``work``) and return each
     recording's motion profiles and true breakpoints; seeds the simulator cannot build (no
-    grasp of a drawn object for the drawn hand) are left out and listed in ``skipped``."""
+    grasp of a drawn object for the drawn hand) are marked ``skipped``."""
+    return suite_profiles([("natural", s) for s in seeds], work, verbose=verbose)
+
+
+def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
+    """Profiles and truth of simulated ``(scenario, seed)`` recordings, cached under ``work``
+    (80 x 60 range images: the hand streams are drawn before the images, so they are those of
+    the full-size recordings)."""
     import json
     import time
 
-    from grasptrace.io import load_recording
-    from grasptrace.simulate import SimulationError, simulate
-    from grasptrace.track import hand_track
-
     out = []
-    for seed in seeds:
-        cache = work / f"natural-{seed}.npz"
+    for scenario, seed in items:
+        cache = work / f"{scenario}-{seed}.npz"
         if not cache.exists():
+            from grasptrace.io import load_recording
+            from grasptrace.simulate import SimulationError, simulate
+            from grasptrace.track import hand_track
+
             t0 = time.perf_counter()
-            bundle = work / f"natural-{seed}"
+            bundle = work / f"{scenario}-{seed}"
             try:
-                simulate("natural", bundle, seed=seed, image_width=80, image_height=60,
+                simulate(scenario, bundle, seed=seed, image_width=80, image_height=60,
                          overwrite=True)  # fmt: skip
             except SimulationError as exc:
                 np.savez(cache, skipped=str(exc))
@@ -200,7 +207,32 @@ def main():
     ap.add_argument("--natural", default="", help="seed range a-b of the natural suite")
     ap.add_argument("--work", default="/tmp/issue15/eval")
     ap.add_argument("--simulate-only", action="store_true")
+    ap.add_argument(
+        "--mixed", type=int, default=0, help="first seed of bench_accuracy's mixed suite"
+    )
+    ap.add_argument("--n", type=int, default=20, help="recordings of the mixed suite")
     args = ap.parse_args()
+    if args.mixed:
+        # bench_accuracy.py's mixed suite plan: even places cycle the paper's tasks and the
+        # N-task, odd places the leaf scenarios.
+        from grasptrace.segmentation import segment_arrays
+        from grasptrace.simulate import SCENARIOS
+
+        mixed = ["paper-cylinder", "paper-stick", "paper-screw", "ntask"]
+        leaves = [s for s in SCENARIOS if s.startswith("grasp-")]
+        items = [
+            (mixed[(i // 2) % 4] if i % 2 == 0 else leaves[(i // 2) % len(leaves)], args.mixed + i)
+            for i in range(args.n)
+        ]
+        work = Path(args.work)
+        work.mkdir(parents=True, exist_ok=True)
+        recs = [r for r in suite_profiles(items, work, verbose=True) if "skipped" not in r]
+        rows = [
+            (r, segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])) for r in recs
+        ]
+        print(f"mixed suite, seeds {args.mixed}-{args.mixed + args.n - 1} (segmentation only)")
+        print(score_natural(rows))
+        return
     if args.natural:
         lo, hi = (int(x) for x in args.natural.split("-"))
         work = Path(args.work)

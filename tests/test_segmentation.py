@@ -367,6 +367,30 @@ def test_short_hold_is_a_grasp_unless_min_manipulation_is_set():
     assert segment_arrays(t, a * 1e-4, speed, config=cfg).n == 0
 
 
+def test_release_straight_into_the_next_reach():
+    # Issue 15, cause 1: the fingers let go at 4.0 s and open on, in one movement, into the
+    # next reach's preshape (peak at 5.0 s, 60 % of the reach 4.05-5.6 s); the hand starts that
+    # reach 0.05 s after the release. Measured over the whole opening (grasptrace at 969839d)
+    # the hand's travel made it a "preshape" and the first grasp was lost; the hand is still
+    # at the object until the fingers have opened enough to let go.
+    t = np.arange(0, 9, 0.01)
+    a = min_jerk_keyframes(
+        t, [0, 0.5, 1.4, 2.0, 4.0, 5.0, 5.6, 7.3, 7.8, 9],
+        [20, 20, 60, 12, 12, 55, 15, 15, 35, 35],
+    )[:, 0]  # fmt: skip
+    x = min_jerk_keyframes(
+        t, [0, 0.5, 2.0, 2.5, 3.8, 4.05, 5.6, 6.0, 7.2, 7.5, 8.7, 9],
+        [0, 0, 0.3, 0.3, 0.5, 0.5, 0.75, 0.75, 0.9, 0.9, 0.6, 0.6],
+    )  # fmt: skip
+    speed = np.abs(np.gradient(x[:, 0], t))
+    seg = segment_arrays(t, a * 1e-4, speed)
+    assert seg.n == 2
+    g = [s.grasp_time for s in seg.subtasks]
+    r = [s.release_time for s in seg.subtasks]
+    assert abs(g[0] - 2.0) <= 0.1 and abs(r[0] - 4.0) <= 0.1
+    assert abs(g[1] - 5.6) <= 0.15 and abs(r[1] - 7.3) <= 0.1
+
+
 def test_bad_input():
     t = np.arange(0, 1, 0.01)
     with pytest.raises(SegmentationError, match="area must have shape"):
@@ -510,6 +534,32 @@ def test_pillow_hand_checked_grasps_and_releases_within_0_3_s(pillow_profiles):
     r = np.array([s.release_time for s in seg.subtasks])
     assert np.max(np.abs(g - PILLOW_GRASPS)) <= 0.3
     assert np.max(np.abs(r - PILLOW_RELEASES)) <= 0.3
+
+
+@pytest.fixture(scope="session")
+def natural_profiles(tmp_path_factory):
+    """Two simulated "natural" recordings (tuning seeds 2500000+ of issue 15)."""
+    from grasptrace.io import load_recording
+    from grasptrace.simulate import simulate
+    from grasptrace.track import hand_track
+
+    root = tmp_path_factory.mktemp("natural")
+    out = {}
+    for seed in (2500007, 2500014):
+        path = simulate("natural", root / f"n{seed}", seed=seed, image_width=80, image_height=60)
+        rec = load_recording(path)
+        track = hand_track(rec)
+        out[seed] = (compute_profiles(track.t, track.tips_W, track.origin_W), rec.truth)
+    return out
+
+
+@pytest.mark.parametrize("seed", [2500007, 2500014])
+def test_simulated_natural_regrasp_turn_keypoints(natural_profiles, seed):
+    # 2500007: pick, regrasp in place, turn on the table, 25-30 Hz keypoints with dropouts;
+    # 2500014: two picks (one into a partial release) and a regrasp in place, glove input.
+    prof, truth = natural_profiles[seed]
+    seg = segment(prof)
+    _match_truth(seg, truth, 0.3)
 
 
 def test_simulated_screw_repetition_and_none_for_pick_and_place(sim_profiles):

@@ -145,11 +145,15 @@ def test_leaf_problems_detect_violations():
     assert G.leaf_problems("volar.spherical", grasp.geometry)
 
 
+# The scenarios of a fixed choreography ("natural" draws people's variations: tested apart).
+OLDER = [name for name in SCENARIOS if name != "natural"]
+
+
 @pytest.fixture(scope="module")
 def bundles(tmp_path_factory):
     root = tmp_path_factory.mktemp("sim")
     out = {}
-    for name in SCENARIOS:
+    for name in OLDER:
         out[name] = simulate(name, root / name, seed=5, speed=2.0, image_width=80, image_height=60)
     return out
 
@@ -161,7 +165,7 @@ EXPECTED_LEAF = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@pytest.mark.parametrize("name", sorted(OLDER))
 def test_scenario_writes_a_complete_bundle(bundles, name):
     path = bundles[name]
     for rel in (
@@ -277,3 +281,62 @@ def test_label_margin_override_reaches_grasp_synthesis(tmp_path, monkeypatch, sc
     # (seed 3: with the margin, the N-task's disc grasp of seed 2 cannot be built)
     simulate(scenario, tmp_path / "m", seed=3, label_margin_m=0.002, **SMALL)
     assert seen and all(m == 0.002 for m in seen)
+
+
+# Truth of two recordings simulated by grasptrace at 969839d (before the "natural" scenario and
+# its SimulationConfig fields were added), 80 x 60 images: adding them must change no older
+# recording (the bundles were byte-identical when this test was written).
+OLD_TRUTH = {
+    ("paper-cylinder", 3): [(2.441666666666667, 5.1125)],
+    ("ntask", 2): [
+        (2.6333333333333333, 5.345833333333333),
+        (8.383333333333333, 11.383333333333333),
+        (14.020833333333332, 16.579166666666666),
+        (19.62083333333333, 22.679166666666664),
+    ],
+}
+
+
+@pytest.mark.parametrize("key", sorted(OLD_TRUTH))
+def test_older_scenarios_unchanged_by_the_variation_options(tmp_path, key):
+    name, seed = key
+    path = simulate(name, tmp_path / name, seed=seed, image_width=80, image_height=60)
+    truth = json.loads((path / "truth.json").read_text())
+    got = [(s["grasp_time"], s["release_time"]) for s in truth["subtasks"]]
+    assert got == OLD_TRUTH[key]
+
+
+def test_natural_scenario_draws_peoples_variations(tmp_path):
+    # Tuning seed 2500007 (issue 15): a pick, a regrasp in place and a turn on the table, seen
+    # by a 25-30 Hz keypoint tracker with dropouts.
+    path = simulate("natural", tmp_path / "n", seed=2500007, image_width=80, image_height=60)
+    again = simulate("natural", tmp_path / "m", seed=2500007, image_width=80, image_height=60)
+    assert (path / "truth.json").read_bytes() == (again / "truth.json").read_bytes()
+    truth = json.loads((path / "truth.json").read_text())
+    assert truth["input"] == "keypoints" and not (path / "glove.csv").exists()
+    noise = truth["noise"]
+    assert 25 <= noise["keypoint_rate_hz"] <= 30 and 0.02 <= noise["keypoint_drop_fraction"]
+    assert "regrasp" in truth["description"] and "turn" in truth["description"]
+    kp = np.genfromtxt(path / "keypoints.csv", delimiter=",", skip_header=1)  # empty: lost
+    lost = np.isnan(kp[:, 1:]).all(axis=1)
+    assert 0.02 <= lost.mean() <= 0.12  # whole frames lost, in bursts
+    subs = truth["subtasks"]
+    # the regrasp takes the object where the previous subtask left it
+    same = [a for a, b in zip(subs[:-1], subs[1:], strict=True) if a["object"] == b["object"]]
+    assert same
+    for a, b in zip(subs[:-1], subs[1:], strict=True):
+        if a["object"] == b["object"]:
+            np.testing.assert_allclose(
+                np.array(b["T_world_object_before"]), np.array(a["T_world_object_after"]),
+                atol=1e-6,
+            )  # fmt: skip
+    # the turn: the object stays where it was and turns about the vertical
+    turned = [
+        s for s in subs
+        if np.linalg.norm(np.array(s["T_world_object_after"])[:2, 3]
+                          - np.array(s["T_world_object_before"])[:2, 3]) < 0.02
+    ]  # fmt: skip
+    assert turned
+    R0 = np.array(turned[0]["T_world_object_before"])[:3, :3]
+    R1 = np.array(turned[0]["T_world_object_after"])[:3, :3]
+    assert np.degrees(np.arccos(np.clip((np.trace(R0.T @ R1) - 1) / 2, -1, 1))) > 25
