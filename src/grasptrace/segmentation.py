@@ -18,15 +18,20 @@ transports apart.
 
 Grasp (rule 2). Scanning forward while no object is held, a closing run is a grasp when
 (a) the area at its end is at least ``grasp_area_drop`` below the largest area since the last
-release (the preshape peak), and (b) the hand stops, v <= ``stop_speed_fraction``·(the
-approach's largest speed), no later than ``arrival_window_s`` after the fingers stop closing.
+release (the preshape peak) and the run itself lowers it by ``closure_min_drop`` (a closing
+hand, not the ripple of a tracker's jitter), and (b) the hand stops, v <=
+``stop_speed_fraction``·(the approach's largest speed) or within ``arrival_noise_factor`` times
+the speed noise floor (judged over ``stop_window_s``), no later than ``arrival_window_s`` after
+the fingers stop closing.
 The grasp time is the later of the end of closing (the rate falls back below
 ``edge_rate_fraction`` of the run's peak rate) and the hand's arrival (v <=
 ``arrival_speed_fraction`` of the approach's largest speed, or above the noise floor).
 
 After a release, a closure is a grasp only when it completes an approach: at least
-``approach_open_fraction`` of the path of the movement ending at the grasp precedes the closure
-(the grip closes late in a reach; fingers relaxing as the hand departs close throughout it).
+``approach_open_fraction`` of the path of the last movement before the closure's onset precedes
+that onset, and the movement is at least ``approach_min_travel_m`` long (the grip closes late in
+a reach; fingers relaxing as the hand departs close throughout it; a regrasp in place still
+lifts the hand and brings it back). docs/architecture.md says what each rule stands for.
 
 Hold and release (rule 3). While an object is held the fingers rest on it: the area closes no
 further (more than ``hold_max_closing`` below the held area means the "grasp" was a pause of
