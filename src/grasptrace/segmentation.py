@@ -143,7 +143,9 @@ class SegmentationConfig:
     closure_min_drop : float
         [ours] the closing run of a grasp lowers the area by at least this fraction of the
         area just before it (a hand closing onto an object; the jitter of a still hand's
-        tracked fingertips only ripples the area).
+        tracked fingertips only ripples the area, by up to ~13 % on the 25-30 Hz keypoint
+        recordings of the tuning seeds). The pillow recording's squeezes close by 15-20 %
+        within their runs (0.2 loses one of its 21 grasps).
     stop_window_s : float
         [ours] the hand has stopped at the grasp when its least speed within this window
         around the grasp frame is below the stop speed: a tracker's frame-to-frame jitter
@@ -167,6 +169,12 @@ class SegmentationConfig:
         the fingers go on opening into its preshape). An opening that reaches the release
         level only with the hand already on its way is the preshape of a reach, and the
         closure before it was no grasp (fingers relaxing at a pause).
+    preshape_min_rise : float
+        [ours] an opening that reaches the release level only with the hand on its way is a
+        reach's preshape when it lifts the area at least this fraction of the reference area
+        above the held area (a preshape opens the hand wide); a smaller rise while the hand
+        moves is the jitter of tracked fingertips or fingers shifting on a carried object:
+        the object is still held.
     depart_min_travel_m : float
         [ours] after a release the hand departs: it travels at least this far before the
         fingers close back to the held area, m; an opening without such a departure is a
@@ -210,12 +218,13 @@ class SegmentationConfig:
     onset_smoothing_s: float = 0.15
     approach_open_fraction: float = 0.3
     approach_min_travel_m: float = 0.02
-    closure_min_drop: float = 0.1
+    closure_min_drop: float = 0.15
     stop_window_s: float = 0.2
     hold_max_closing: float = 0.25
     area_reference_fraction: float = 0.5
     release_max_travel_m: float = 0.008
     depart_min_travel_m: float = 0.03
+    preshape_min_rise: float = 0.3
     transport_min_travel_m: float = 0.05
     require_transport: bool = False
     min_manipulation_s: float = 0.0
@@ -252,6 +261,7 @@ class SegmentationConfig:
             "depart_min_travel_m",
             "transport_min_travel_m",
             "approach_min_travel_m",
+            "preshape_min_rise",
             "stop_window_s",
         ):
             value = getattr(self, name)
@@ -529,6 +539,12 @@ def _follow_hold(sig: _Signals, i_g: int, a_peak: float) -> tuple[str, int | Non
         i_lvl = lo + int(np.argmax(sig.area[lo : e + 1] >= level))
         i_lvl = max(i_lvl, i_on)
         if path[i_lvl] - path[i_on] > cfg.release_max_travel_m:
+            if float(sig.area[lo : e + 1].max()) < a_hold + cfg.preshape_min_rise * a_ref:
+                # A small rise while the hand moves: the jitter of tracked fingertips, or the
+                # fingers shifting on the object during a transport; a reach's preshape opens
+                # the hand wide. Still held.
+                k_free = e
+                continue
             return "preshape", None, e
         # Depart: the hand leaves before the fingers close back onto the object (the area
         # falls below the release level again after the opening's top). Fingers that stay

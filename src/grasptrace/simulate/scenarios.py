@@ -703,7 +703,8 @@ def _natural(rng, cfg) -> _Build:
         flow_r = _chance(cfg.p_no_stop, rng)
         straight = i < n_sub - 1 and _chance(cfg.p_straight_reach, rng)
         # A regrasp in place lifts the hand off the object first (else it is a regrip).
-        straight = straight and plan[i + 1][1] != "regrasp"
+        # Likewise a new subtask on the same object (else a regrip, a judgement of the truth).
+        straight = straight and plan[i + 1][1] != "regrasp" and plan[i + 1][0] != j
         open_fraction = _draw(cfg.open_fraction, rng)
         T_grasp, approach, T_obj0 = grasp.T_W_H, grasp.approach_W, obj.T_W_O.copy()
         if i == 0:
