@@ -10,9 +10,12 @@ release time when the fingers start to open. The benchmark reuses this generator
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pytest
 
+from grasptrace.errors import ConfigError
 from grasptrace.profiles import compute_profiles
 from grasptrace.segmentation import (
     SegmentationConfig,
@@ -365,6 +368,30 @@ def test_short_hold_is_a_grasp_unless_min_manipulation_is_set():
     assert segment_arrays(t, a * 1e-4, speed, config=cfg).n == 0
 
 
+def test_release_straight_into_the_next_reach():
+    # Issue 15, cause 1: the fingers let go at 4.0 s and open on, in one movement, into the
+    # next reach's preshape (peak at 5.0 s, 60 % of the reach 4.05-5.6 s); the hand starts that
+    # reach 0.05 s after the release. Measured over the whole opening (grasptrace at 969839d)
+    # the hand's travel made it a "preshape" and the first grasp was lost; the hand is still
+    # at the object until the fingers have opened enough to let go.
+    t = np.arange(0, 9, 0.01)
+    a = min_jerk_keyframes(
+        t, [0, 0.5, 1.4, 2.0, 4.0, 5.0, 5.6, 7.3, 7.8, 9],
+        [20, 20, 60, 12, 12, 55, 15, 15, 35, 35],
+    )[:, 0]  # fmt: skip
+    x = min_jerk_keyframes(
+        t, [0, 0.5, 2.0, 2.5, 3.8, 4.05, 5.6, 6.0, 7.2, 7.5, 8.7, 9],
+        [0, 0, 0.3, 0.3, 0.5, 0.5, 0.75, 0.75, 0.9, 0.9, 0.6, 0.6],
+    )  # fmt: skip
+    speed = np.abs(np.gradient(x[:, 0], t))
+    seg = segment_arrays(t, a * 1e-4, speed)
+    assert seg.n == 2
+    g = [s.grasp_time for s in seg.subtasks]
+    r = [s.release_time for s in seg.subtasks]
+    assert abs(g[0] - 2.0) <= 0.1 and abs(r[0] - 4.0) <= 0.1
+    assert abs(g[1] - 5.6) <= 0.15 and abs(r[1] - 7.3) <= 0.1
+
+
 def test_bad_input():
     t = np.arange(0, 1, 0.01)
     with pytest.raises(SegmentationError, match="area must have shape"):
@@ -375,7 +402,7 @@ def test_bad_input():
         segment_arrays(t, bad)
     with pytest.raises(SegmentationError, match="uniform"):
         segment_arrays(np.r_[t[:-1], 5.0], np.ones(t.size))
-    with pytest.raises(SegmentationError, match="grasp_area_drop"):
+    with pytest.raises(ConfigError, match="grasp_area_drop"):  # a bad parameter
         SegmentationConfig(grasp_area_drop=1.5)
 
 
@@ -398,7 +425,30 @@ def test_area_only_n_task():
 
 # ---------------------------------------------------------------- simulator and real recording
 
-PILLOW_TSV = "/work/shared/data/qualisys-hand-pillow/recording.tsv"
+# ../shared/data beside the repository's root (never an absolute path).
+PILLOW_TSV = str(
+    pathlib.Path(__file__).resolve().parents[1].parent
+    / "shared"
+    / "data"
+    / "qualisys-hand-pillow"
+    / "recording.tsv"
+)
+# Hand-checked grasp and release times of the pillow recording's 21 cycles, s. How they were
+# obtained (issue 15): from the raw markers, not from grasptrace's keypoints or profiles, the
+# mean distance from the thumb-tip marker to the four finger-tip markers (the grip aperture),
+# the speed of the hand triad's centre (Savitzky-Golay, 0.21 s) and its distance to the pillow
+# triad were plotted in 10 s windows with a 0.1 s grid and read by eye. Grasp: where the
+# aperture stops falling (the end of its steep closing, the hand near the pillow and slowing
+# below 0.05 m/s); release: where it starts to rise again. Where markers were lost while the
+# hand was closed (straight segments of the aperture, e.g. 20.55-21.05 s, 45.2-45.75 s) the
+# grasp is read at the start of the gap and the release at its end: the truth there is only
+# known to lie inside the gap. Reading error about +-0.05 s elsewhere.
+# fmt: off
+PILLOW_GRASPS = (3.05, 6.50, 8.90, 11.78, 15.20, 18.05, 20.55, 23.40, 26.20, 28.95, 31.40,
+                 34.15, 36.75, 39.45, 42.55, 45.20, 48.15, 51.15, 53.80, 56.65, 59.45)
+PILLOW_RELEASES = (3.85, 6.58, 9.05, 12.20, 15.40, 18.15, 21.05, 23.60, 26.30, 29.10, 31.55,
+                   34.35, 37.00, 39.80, 42.85, 45.75, 48.50, 51.40, 54.05, 56.90, 59.60)
+# fmt: on
 
 
 @pytest.fixture(scope="session")
@@ -475,6 +525,42 @@ def test_pillow_recording_has_21_grasp_release_cycles(pillow_profiles):
     r = np.array([s.release_time for s in seg.subtasks])
     assert np.all(r >= g) and np.all(g[1:] > r[:-1])
     assert 2.0 < np.median(np.diff(g)) < 3.5  # one cycle about every 2.8 s
+
+
+def test_pillow_hand_checked_grasps_and_releases_within_0_3_s(pillow_profiles):
+    # Issue 15: every hand-checked grasp and release found within 0.3 s, no extra subtasks.
+    seg = segment(pillow_profiles)
+    assert seg.n == len(PILLOW_GRASPS)
+    g = np.array([s.grasp_time for s in seg.subtasks])
+    r = np.array([s.release_time for s in seg.subtasks])
+    assert np.max(np.abs(g - PILLOW_GRASPS)) <= 0.3
+    assert np.max(np.abs(r - PILLOW_RELEASES)) <= 0.3
+
+
+@pytest.fixture(scope="session")
+def natural_profiles(tmp_path_factory):
+    """Two simulated "natural" recordings (tuning seeds 2500000+ of issue 15)."""
+    from grasptrace.io import load_recording
+    from grasptrace.simulate import simulate
+    from grasptrace.track import hand_track
+
+    root = tmp_path_factory.mktemp("natural")
+    out = {}
+    for seed in (2500007, 2500014):
+        path = simulate("natural", root / f"n{seed}", seed=seed, image_width=80, image_height=60)
+        rec = load_recording(path)
+        track = hand_track(rec)
+        out[seed] = (compute_profiles(track.t, track.tips_W, track.origin_W), rec.truth)
+    return out
+
+
+@pytest.mark.parametrize("seed", [2500007, 2500014])
+def test_simulated_natural_regrasp_turn_keypoints(natural_profiles, seed):
+    # 2500007: pick, regrasp in place, turn on the table, 25-30 Hz keypoints with dropouts;
+    # 2500014: two picks (one into a partial release) and a regrasp in place, glove input.
+    prof, truth = natural_profiles[seed]
+    seg = segment(prof)
+    _match_truth(seg, truth, 0.3)
 
 
 def test_simulated_screw_repetition_and_none_for_pick_and_place(sim_profiles):

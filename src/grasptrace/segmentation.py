@@ -18,21 +18,27 @@ transports apart.
 
 Grasp (rule 2). Scanning forward while no object is held, a closing run is a grasp when
 (a) the area at its end is at least ``grasp_area_drop`` below the largest area since the last
-release (the preshape peak), and (b) the hand stops, v <= ``stop_speed_fraction``·(the
-approach's largest speed), no later than ``arrival_window_s`` after the fingers stop closing.
+release (the preshape peak) and the run itself lowers it by ``closure_min_drop`` (a closing
+hand, not the ripple of a tracker's jitter), and (b) the hand stops, v <=
+``stop_speed_fraction``·(the approach's largest speed) or within ``arrival_noise_factor`` times
+the speed noise floor (judged over ``stop_window_s``), no later than ``arrival_window_s`` after
+the fingers stop closing.
 The grasp time is the later of the end of closing (the rate falls back below
 ``edge_rate_fraction`` of the run's peak rate) and the hand's arrival (v <=
 ``arrival_speed_fraction`` of the approach's largest speed, or above the noise floor).
 
 After a release, a closure is a grasp only when it completes an approach: at least
-``approach_open_fraction`` of the path of the movement ending at the grasp precedes the closure
-(the grip closes late in a reach; fingers relaxing as the hand departs close throughout it).
+``approach_open_fraction`` of the path of the last movement before the closure's onset precedes
+that onset, and the movement is at least ``approach_min_travel_m`` long (the grip closes late in
+a reach; fingers relaxing as the hand departs close throughout it; a regrasp in place still
+lifts the hand and brings it back). docs/architecture.md says what each rule stands for.
 
 Hold and release (rule 3). While an object is held the fingers rest on it: the area closes no
 further (more than ``hold_max_closing`` below the held area means the "grasp" was a pause of
 relaxing fingers). The first opening that lifts the area ``release_area_rise`` above the held
 area (both relative to at least ``area_reference_fraction`` of the preshape peak) is examined:
-the hand travelling more than ``release_max_travel_m`` during it makes it a reach's preshape
+the hand travelling more than ``release_max_travel_m`` from its onset until the area reaches
+the release level makes it a reach's preshape
 (the closure before it was no grasp); the hand then departing at least ``depart_min_travel_m``
 before the fingers close back (or the fingers staying open to the end) makes it the release,
 at its onset (refined on the area rate smoothed over ``onset_smoothing_s``); otherwise it is a
@@ -61,7 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import find_peaks, savgol_filter
 
-from grasptrace.errors import GrasptraceError
+from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.profiles import Profiles, check_uniform_timeline, savgol_window
 
 __all__ = [
@@ -129,6 +135,22 @@ class SegmentationConfig:
         [ours] after a release, a grasp completes an approach: at least this fraction of the
         path of the movement that ends at the grasp precedes the closure (the grip closes
         late in a reach). Fingers relaxing as the hand departs close throughout its movement.
+    approach_min_travel_m : float
+        [ours] ... and the hand travels at least this far in that movement, m: a new grasp
+        after a release needs the hand to have gone somewhere (even a regrasp in place lifts
+        the hand a few cm and brings it back); without it a wiggle of the fingers (sensor
+        noise) after a release would read as a grasp.
+    closure_min_drop : float
+        [ours] the closing run of a grasp lowers the area by at least this fraction of the
+        area just before it (a hand closing onto an object; the jitter of a still hand's
+        tracked fingertips only ripples the area, by up to ~13 % on the 25-30 Hz keypoint
+        recordings of the tuning seeds). The pillow recording's squeezes close by 15-20 %
+        within their runs (0.2 loses one of its 21 grasps).
+    stop_window_s : float
+        [ours] the hand has stopped at the grasp when its least speed within this window
+        around the grasp frame is below the stop speed: a tracker's frame-to-frame jitter
+        makes a still hand read as moving on single frames, and a hand that grasps without
+        pausing is still only for a moment.
     hold_reference_s : float
         [ours] duration after the grasp over which the held area is measured, s.
     hold_max_closing : float
@@ -141,9 +163,18 @@ class SegmentationConfig:
         fraction of the preshape peak area: a tight grasp's fingertip polygon nearly
         collapses, and sensor noise alone changes a tiny area by 10 %.
     release_max_travel_m : float
-        [ours] at a release the fingers let go while the hand is at the object (it may start
-        to withdraw): an opening during which the hand travels farther than this is the
-        preshape of a reach, m, and the closure before it was no grasp.
+        [ours] at a release the fingers let go while the hand is still at the object: from
+        the opening's onset until the area first reaches the release level the hand travels
+        at most this far, m (then it may withdraw, or run straight into the next reach while
+        the fingers go on opening into its preshape). An opening that reaches the release
+        level only with the hand already on its way is the preshape of a reach, and the
+        closure before it was no grasp (fingers relaxing at a pause).
+    preshape_min_rise : float
+        [ours] an opening that reaches the release level only with the hand on its way is a
+        reach's preshape when it lifts the area at least this fraction of the reference area
+        above the held area (a preshape opens the hand wide); a smaller rise while the hand
+        moves is the jitter of tracked fingertips or fingers shifting on a carried object:
+        the object is still held.
     depart_min_travel_m : float
         [ours] after a release the hand departs: it travels at least this far before the
         fingers close back to the held area, m; an opening without such a departure is a
@@ -186,10 +217,14 @@ class SegmentationConfig:
     hold_reference_s: float = 0.3
     onset_smoothing_s: float = 0.15
     approach_open_fraction: float = 0.3
+    approach_min_travel_m: float = 0.02
+    closure_min_drop: float = 0.15
+    stop_window_s: float = 0.2
     hold_max_closing: float = 0.25
     area_reference_fraction: float = 0.5
-    release_max_travel_m: float = 0.15
+    release_max_travel_m: float = 0.008
     depart_min_travel_m: float = 0.03
+    preshape_min_rise: float = 0.3
     transport_min_travel_m: float = 0.05
     require_transport: bool = False
     min_manipulation_s: float = 0.0
@@ -205,12 +240,11 @@ class SegmentationConfig:
             "hold_max_closing",
             "area_reference_fraction",
             "approach_open_fraction",
+            "closure_min_drop",
         ):
             value = getattr(self, name)
             if not 0.0 < value < 1.0:
-                raise SegmentationError(
-                    f"SegmentationConfig.{name} must be in (0, 1), found {value}"
-                )
+                raise ConfigError(f"SegmentationConfig.{name} must be in (0, 1), found {value}")
         for name in (
             "episode_min_separation_s",
             "release_area_rise",
@@ -224,12 +258,15 @@ class SegmentationConfig:
             "release_max_travel_m",
             "depart_min_travel_m",
             "transport_min_travel_m",
+            "approach_min_travel_m",
+            "preshape_min_rise",
+            "stop_window_s",
         ):
             value = getattr(self, name)
             if not value > 0.0:
-                raise SegmentationError(f"SegmentationConfig.{name} must be > 0, found {value}")
+                raise ConfigError(f"SegmentationConfig.{name} must be > 0, found {value}")
         if not self.min_manipulation_s >= 0.0:
-            raise SegmentationError(
+            raise ConfigError(
                 f"SegmentationConfig.min_manipulation_s must be >= 0, found "
                 f"{self.min_manipulation_s}"
             )
@@ -371,6 +408,17 @@ class _Signals:
         k = int(np.argmax(after)) if after.any() else self.n - 1 - strong
         return strong + k
 
+    def closure_onset(self, run: np.ndarray) -> int:
+        """Where the fingers start closing: back from the run's strong part to where the
+        closing rate falls below ``edge_rate_fraction`` of its peak (the run itself starts
+        only once the rate exceeds ``run_rate_threshold``, late for a slow closure)."""
+        s, e = int(run[0]), int(run[1])
+        seg = self.r[s : e + 1]
+        peak = float(seg.min())
+        strong = s + int(np.flatnonzero(seg <= 0.5 * peak)[0])
+        idx = np.flatnonzero(self.r[: strong + 1] >= self.cfg.edge_rate_fraction * peak)
+        return int(idx[-1]) if idx.size else 0
+
     def opening_onset(self, run: np.ndarray) -> int:
         s, e = int(run[0]), int(run[1])
         seg = self.r[s : e + 1]
@@ -397,6 +445,12 @@ def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
     a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
     if sig.area[i_end] > (1.0 - cfg.grasp_area_drop) * a_peak:
         return None
+    # The closure itself must be a closing of the hand, not a ripple: fingers closing onto an
+    # object close through a good part of their aperture within one movement, while sensor
+    # jitter (a video tracker's keypoints) only ripples the area of a still hand.
+    s0 = max(int(run[0]) - int(round(cfg.run_merge_gap_s / sig.dt)), i_from)
+    if sig.area[i_end] > (1.0 - cfg.closure_min_drop) * float(sig.area[s0 : i_end + 1].max()):
+        return None
     if sig.speed is None:
         return i_end
     v = sig.speed
@@ -406,20 +460,25 @@ def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
     if v_ref <= 0.0:
         return i_end
     after = v[k_peak:]
-    stopped = np.flatnonzero(after <= cfg.stop_speed_fraction * v_ref)
+    # Stopped: slow relative to the approach, or within the sensor's speed noise (a hand that
+    # was already at the object has no approach speed to compare with, and a 25-30 Hz
+    # keypoint tracker's jitter alone reads as a few cm/s).
+    v_stop = max(cfg.stop_speed_fraction * v_ref, cfg.arrival_noise_factor * sig.v_floor)
+    stopped = np.flatnonzero(after <= v_stop)
     if not stopped.size:
         return None
     i_stop = k_peak + int(stopped[0])
     if sig.t[i_stop] > sig.t[i_end] + cfg.arrival_window_s:
         return None
     thr = max(cfg.arrival_speed_fraction * v_ref, cfg.arrival_noise_factor * sig.v_floor)
-    thr = min(thr, cfg.stop_speed_fraction * v_ref)
+    thr = min(thr, v_stop)
     arrived = np.flatnonzero(after <= thr)
     i_arr = k_peak + int(arrived[0]) if arrived.size else i_stop
     # The arrival counts only if it comes soon after the fingers closed (else noise holds v up).
     limit = i_end + int(round(cfg.arrival_window_s / sig.dt))
     i_grasp = max(i_end, min(i_arr, limit))
-    if v[i_grasp] > cfg.stop_speed_fraction * v_ref:
+    k = max(int(round(0.5 * cfg.stop_window_s / sig.dt)), 0)
+    if float(v[max(i_grasp - k, 0) : i_grasp + k + 1].min()) > v_stop:
         return None  # the hand is moving again (or not yet stopped) when the fingers close
     return i_grasp
 
@@ -471,7 +530,19 @@ def _follow_hold(sig: _Signals, i_g: int, a_peak: float) -> tuple[str, int | Non
         i_on = max(sig.opening_onset(run), k_free)
         if float(sig.area[i_g : i_on + 1].min()) < floor:
             return "drift", None, i_on
-        if path[e] - path[i_on] > cfg.release_max_travel_m:
+        # The hand's travel while the fingers open *enough to let go*: from the opening's
+        # onset until the area first reaches the release level. A release may run straight
+        # into the next reach, whose preshape keeps the fingers opening for most of it; only
+        # the part of the opening before the object is free belongs to the release.
+        i_lvl = lo + int(np.argmax(sig.area[lo : e + 1] >= level))
+        i_lvl = max(i_lvl, i_on)
+        if path[i_lvl] - path[i_on] > cfg.release_max_travel_m:
+            if float(sig.area[lo : e + 1].max()) < a_hold + cfg.preshape_min_rise * a_ref:
+                # A small rise while the hand moves: the jitter of tracked fingertips, or the
+                # fingers shifting on the object during a transport; a reach's preshape opens
+                # the hand wide. Still held.
+                k_free = e
+                continue
             return "preshape", None, e
         # Depart: the hand leaves before the fingers close back onto the object (the area
         # falls below the release level again after the opening's top). Fingers that stay
@@ -502,11 +573,16 @@ def _ends_an_approach(sig: _Signals, i_from: int, run: np.ndarray, i_g: int) -> 
     ``approach_open_fraction`` of its path must precede the closure.
     """
     v = sig.speed
-    c0 = int(run[0])
-    still = np.flatnonzero(v[i_from : c0 + 1] <= sig.cfg.arrival_noise_factor * sig.v_floor)
+    c0 = max(sig.closure_onset(run), i_from)
+    thr = sig.cfg.arrival_noise_factor * sig.v_floor
+    # The movement is the last one before the closure's onset: a hand that arrived before
+    # its fingers began to close (a slow, careful grasp) is still at the onset.
+    moving = np.flatnonzero(v[i_from : c0 + 1] > thr)
+    c_move = i_from + int(moving[-1]) if moving.size else c0
+    still = np.flatnonzero(v[i_from : c_move + 1] <= thr)
     m0 = i_from + int(still[-1]) if still.size else i_from
     total = sig.path[i_g] - sig.path[m0]
-    if total <= 0.0:
+    if total < sig.cfg.approach_min_travel_m:
         return False  # the hand did not move between the release and the closure
     return bool(sig.path[c0] - sig.path[m0] >= sig.cfg.approach_open_fraction * total)
 
