@@ -17,15 +17,23 @@ from pathlib import Path
 
 import numpy as np
 
-from grasptrace.hand import GLOVE18_COLUMNS, HandModel
+from grasptrace.hand import GLOVE18_COLUMNS, HandModel, segments_from_glove
 from grasptrace.simulate import grasps as G
 from grasptrace.simulate import scenes as S
 from grasptrace.simulate.choreography import Choreographer, Motion, min_jerk
 from grasptrace.simulate.grasps import Grasp, synthesize_grasp
 from grasptrace.simulate.render import default_camera, render_depth
 from grasptrace.simulate.scenes import PlacedObject, Scene, SimulationError
-from grasptrace.simulate.sensors import metal_bias, sample_glove, sample_tracker
+from grasptrace.simulate.sensors import (
+    hold_bias,
+    metal_bias,
+    penetrating_rotvec,
+    sample_glove,
+    sample_tracker,
+)
+from grasptrace.surface import oriented_points_from_mesh
 from grasptrace.transforms import (
+    apply_transform,
     invert_transform,
     make_transform,
     pos_quat_wxyz_from_transform,
@@ -56,6 +64,12 @@ class SimulationConfig:
     tracker_orientation_noise_deg: Range = (0.1, 0.5)
     bias_deg: Range = (3.0, 8.0)
     bias_radius_m: Range = (0.10, 0.20)
+    # Tracker orientation error model: "metal" (random axes, fading with the distance from the
+    # objects, slowly drifting: metal_bias) or "penetrating" (the paper's premise for Pass 2:
+    # at every grasp an error drawn in bias_deg whose axis makes the measured hand penetrate
+    # the grasped object, present from grasp to release and fading over bias_ramp_s).
+    bias_model: str = "metal"
+    bias_ramp_s: float = 0.5
     drop_fraction: Range = (0.0, 0.02)
     start_offset_s: Range = (0.0, 0.3)
     hand_length: Range = (0.17, 0.21)
@@ -661,6 +675,27 @@ def _render(scene: Scene, poses: dict, intr, T_W_C, rng, cfg, noise, dropout) ->
     )
 
 
+def _penetrating_bias(build: _Build, sensor_W: np.ndarray, cfg: SimulationConfig, rng):
+    """(n, 3) rotation vectors in W: at each grasp an error drawn in ``cfg.bias_deg`` whose
+    axis makes the measured hand penetrate the grasped object (sensors.penetrating_rotvec)."""
+    m = build.motion
+    meshes = {o.shape.name: o.shape.mesh for o in build.scene0.objects}
+    windows, rotvecs = [], []
+    for sub in build.subtasks:
+        i0 = int(np.searchsorted(m.t, sub.grasp_time - 1e-9))
+        _, seg = segments_from_glove(m.glove[i0 : i0 + 1], m.T_W_H[i0 : i0 + 1], build.model)
+        pts = apply_transform(
+            m.object_poses[sub.object][i0], oriented_points_from_mesh(meshes[sub.object]).points
+        )
+        angle = np.radians(_draw(cfg.bias_deg, rng))
+        rv, _ = penetrating_rotvec(seg, sensor_W[i0], pts, angle, rng=rng)
+        windows.append((sub.grasp_time, sub.release_time))
+        rotvecs.append(rv)
+    if not windows:
+        return np.zeros((len(m.t), 3))
+    return hold_bias(m.t, np.array(windows), np.array(rotvecs), ramp_s=cfg.bias_ramp_s)
+
+
 def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: SimulationConfig, seed: int):
     m = build.motion
     model = build.model
@@ -671,7 +706,14 @@ def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: Simulatio
         [m.object_poses[o.shape.name][:, :3, 3] for o in build.scene0.objects], axis=1
     ) + np.array([0.0, 0.0, 0.03])
     bias_deg, bias_r = _draw(cfg.bias_deg, rng), _draw(cfg.bias_radius_m, rng)
-    bias_W = metal_bias(sensor_W, centres, bias_deg, bias_r, rng, t=m.t)
+    if cfg.bias_model == "metal":
+        bias_W = metal_bias(sensor_W, centres, bias_deg, bias_r, rng, t=m.t)
+    elif cfg.bias_model == "penetrating":
+        bias_W = _penetrating_bias(build, sensor_W, cfg, rng)
+    else:
+        raise SimulationError(
+            f"bias_model must be 'metal' or 'penetrating', found {cfg.bias_model!r}"
+        )
     bias_S = bias_W @ T_W_S[:3, :3]  # rotation vectors into the source frame
     noise = {
         "glove_rate_hz": _draw(cfg.glove_rate_hz, rng),
@@ -681,6 +723,7 @@ def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: Simulatio
         "tracker_orientation_deg": _draw(cfg.tracker_orientation_noise_deg, rng),
         "tracker_bias_max_deg": bias_deg,
         "tracker_bias_radius_m": bias_r,
+        "tracker_bias_model": cfg.bias_model,
         "glove_drop_fraction": _draw(cfg.drop_fraction, rng),
         "tracker_drop_fraction": _draw(cfg.drop_fraction, rng),
         "glove_start_s": _draw(cfg.start_offset_s, rng),

@@ -6,8 +6,11 @@ streams do:
 
 - glove: Gaussian noise, a fixed per-sensor calibration offset, and the 8-bit ADC of a
   CyberGlove (``angle_deg = gain * (raw - offset)``, raw an integer 0-255, saturating);
-- tracker: Gaussian position and orientation noise, and a slowly varying orientation bias such
-  as metal near a magnetic tracker produces (:func:`metal_bias`).
+- tracker: Gaussian position and orientation noise, and an orientation bias: either slowly
+  varying with a random axis, such as metal near a magnetic tracker produces
+  (:func:`metal_bias`), or the error the paper's Pass 2 is built for: at every grasp a rotation
+  of a few degrees whose axis makes the measured hand penetrate the grasped object
+  (:func:`penetrating_rotvec`, :func:`hold_bias`).
 
 Truth is interpolated to the sample instants: linearly for angles and positions, by spherical
 interpolation for orientations.
@@ -15,6 +18,7 @@ interpolation for orientations.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -28,6 +32,8 @@ __all__ = [
     "sample_glove",
     "sample_tracker",
     "metal_bias",
+    "penetrating_rotvec",
+    "hold_bias",
     "DEFAULT_GLOVE_GAIN_DEG",
     "DEFAULT_GLOVE_OFFSET",
     "POSITION_SCALE",
@@ -306,6 +312,129 @@ def metal_bias(
     norm = np.linalg.norm(v, axis=1, keepdims=True)
     v = v / np.maximum(norm, 1.0)  # overlapping centres must not add beyond the bound
     return np.radians(max_deg) * v
+
+
+def penetrating_rotvec(
+    segments,
+    pivot_W: np.ndarray,
+    object_points_W: np.ndarray,
+    angle_rad: float,
+    *,
+    min_penetration: float = 0.001,
+    n_axes: int = 64,
+    rng: np.random.Generator | int | None = None,
+) -> tuple[np.ndarray, float]:
+    """A tracker orientation error of a given angle whose axis makes the hand penetrate.
+
+    The paper's premise for Pass 2 is that the measured hand intersects the object at almost
+    every grasp (a magnetic tracker near metal, glove drift): the error is not random with
+    respect to the grasp, since a hand that touches an object penetrates it for most
+    directions of a rotation about the wrist. ``n_axes`` random axes are tried at
+    ``angle_rad`` about the pivot; one of those that push some object point deeper than
+    ``min_penetration`` inside the hand is drawn at random (all equally likely: people hold
+    objects in every orientation relative to the field); if none does, the deepest.
+
+    Parameters
+    ----------
+    segments : grasptrace.hand.HandSegments
+        The TRUE hand at the grasp, one frame (n == 1), in W.
+    pivot_W : (3,) float
+        The tracker sensor's position, m: the measured hand is the true one rotated about it.
+    object_points_W : (m, 3) float
+        The grasped object's surface points in W at the grasp, m.
+    angle_rad : float
+        Error magnitude, rad.
+    min_penetration : float
+        Depth (m) an axis must reach to count as penetrating.
+    n_axes : int
+        Random axes tried.
+    rng : numpy Generator, int or None
+
+    Returns
+    -------
+    rotvec_W : (3,) float
+        The error as a rotation vector in W, rad (norm ``angle_rad``).
+    penetration : float
+        Deepest object point inside the rotated hand, m (>= 0).
+    """
+    from grasptrace.proximity import segment_surface_distances
+    from grasptrace.transforms import make_transform
+
+    gen = _rng(rng)
+    if not (np.isfinite(angle_rad) and angle_rad >= 0) or n_axes < 1:
+        raise GrasptraceError(
+            f"penetrating_rotvec: expected angle_rad >= 0 and n_axes >= 1, found {angle_rad}, "
+            f"{n_axes}"
+        )
+    pivot = np.asarray(pivot_W, dtype=float)
+    axes = gen.standard_normal((n_axes, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    R = Rotation.from_rotvec(angle_rad * axes).as_matrix()
+    T = np.stack([make_transform(r, pivot - r @ pivot) for r in R])  # rotation about the pivot
+    # The one frame repeated, one copy per axis, each rotated by its own candidate error.
+    frames = dataclasses.replace(
+        segments,
+        **{
+            f: np.repeat(getattr(segments, f)[:1], n_axes, axis=0)
+            for f in ("a", "b", "palm", "valid", "pad", "lateral")
+        },
+    )
+    rotated = frames.transformed(T)
+    d = segment_surface_distances(rotated, np.asarray(object_points_W, dtype=float))
+    depth = np.maximum(-np.min(d.reshape(n_axes, -1), axis=1), 0.0)
+    ok = np.flatnonzero(depth > min_penetration)
+    i = int(gen.choice(ok)) if ok.size else int(np.argmax(depth))
+    return angle_rad * axes[i], float(depth[i])
+
+
+def hold_bias(
+    t: np.ndarray,
+    windows: np.ndarray,
+    rotvecs: np.ndarray,
+    *,
+    ramp_s: float = 0.5,
+) -> np.ndarray:
+    """A tracker error present over each grasp, fading in before it and out after it.
+
+    The metal of a grasped object (or the field distortion near it) acts on the sensor while
+    the hand is at the object: the error of grasp k is ``rotvecs[k]`` from its grasp to its
+    release, reached over ``ramp_s`` before the grasp and gone ``ramp_s`` after the release
+    (a smooth step: the hand comes near and leaves). Where windows' ramps overlap the later
+    grasp's error wins.
+
+    Parameters
+    ----------
+    t : (n,) float
+        Times, s.
+    windows : (k, 2) float
+        Grasp and release time of each grasp, s.
+    rotvecs : (k, 3) float
+        Each grasp's error as a rotation vector, rad.
+    ramp_s : float
+        Fade-in and fade-out time, s (> 0).
+
+    Returns
+    -------
+    (n, 3) float
+        Bias rotation vectors, rad.
+    """
+    t = np.asarray(t, dtype=float)
+    win = np.asarray(windows, dtype=float).reshape(-1, 2)
+    rv = np.asarray(rotvecs, dtype=float).reshape(-1, 3)
+    if len(win) != len(rv) or not ramp_s > 0:
+        raise GrasptraceError(
+            f"hold_bias: expected as many windows as rotation vectors and ramp_s > 0, found "
+            f"{len(win)}, {len(rv)}, {ramp_s}"
+        )
+    out = np.zeros((len(t), 3))
+    for (t0, t1), v in zip(win, rv, strict=True):  # a few grasps per recording
+        rise = np.clip((t - (t0 - ramp_s)) / ramp_s, 0.0, 1.0)
+        fall = np.clip(((t1 + ramp_s) - t) / ramp_s, 0.0, 1.0)
+        w = np.minimum(rise, fall)
+        w = w * w * (3.0 - 2.0 * w)  # smoothstep
+        inside = w > 0
+        out[inside] = w[inside, None] * v
+    return out
 
 
 def sample_tracker(
