@@ -55,6 +55,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from grasptrace import hand
+from grasptrace.correction import CorrectionConfig, estimate_correction
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import (
     GeometryInputError,
@@ -69,6 +70,8 @@ from grasptrace.transforms import make_transform
 
 __all__ = ["SearchConfig", "Reorientation", "reorient", "reorient_brute_force"]
 
+#: Values of SearchConfig.reorient.
+REORIENT_METHODS = ("paper", "estimate")
 # Relative safety on ball radii so that rounding can never drop a point on the boundary.
 _BALL_SLACK = 1e-9
 # Absolute slack (m) on bound decisions: a bound decides only when it clears the threshold by
@@ -138,6 +141,13 @@ class SearchConfig:
     chunk_elements : int
         Bound on the point-segment distances evaluated in one numpy batch (memory only; the
         result does not depend on it).
+    reorient : str
+        The Pass-2 method: ``"paper"``, the spec's direct search over the 4,161 candidates
+        (this module), or ``"estimate"``, an estimate of the tracker's orientation error
+        (:mod:`grasptrace.correction`) [ours].
+    estimate_prior_deg, estimate_max_deg, estimate_contact_radius, estimate_penetration_scale
+        With ``reorient = "estimate"``: the fields of
+        :class:`grasptrace.correction.CorrectionConfig` of those names (without the prefix).
     """
 
     step_deg: float = 1.15
@@ -149,8 +159,17 @@ class SearchConfig:
     squeeze_margin: float = 0.0005
     weights: tuple[float, ...] | None = None
     chunk_elements: int = 1_000_000
+    reorient: str = "paper"
+    estimate_prior_deg: float = CorrectionConfig.prior_deg
+    estimate_max_deg: float = CorrectionConfig.max_deg
+    estimate_contact_radius: float = CorrectionConfig.contact_radius
+    estimate_penetration_scale: float = CorrectionConfig.penetration_scale
 
     def __post_init__(self) -> None:
+        if self.reorient not in REORIENT_METHODS:
+            raise ConfigError(
+                f"SearchConfig.reorient must be one of {REORIENT_METHODS}, found {self.reorient!r}"
+            )
         for name in ("step_deg", "max_deg"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -169,6 +188,17 @@ class SearchConfig:
             raise ConfigError(
                 f"SearchConfig.chunk_elements must be >= 1000, found {self.chunk_elements!r}"
             )
+
+    @property
+    def correction(self) -> CorrectionConfig:
+        """The estimate's parameters (``reorient = "estimate"``)."""
+        return CorrectionConfig(
+            prior_deg=self.estimate_prior_deg,
+            max_deg=self.estimate_max_deg,
+            contact_radius=self.estimate_contact_radius,
+            penetration_scale=self.estimate_penetration_scale,
+            max_penetration=self.max_penetration,
+        )
 
     @property
     def weight_array(self) -> np.ndarray:
@@ -732,6 +762,12 @@ def reorient(
         Invalid segments (missing keypoints) are left out of both the penetration test and the
         cost, with a warning.
     """
+    if config.reorient == "estimate":
+        # [ours] Estimate the tracker's error instead of searching (grasptrace.correction).
+        return estimate_correction(
+            segments, pivot_W, object_points_W, config=config.correction,
+            weights=config.weight_array,
+        )  # fmt: skip
     prob = _Problem(segments, pivot_W, object_points_W, config)
     d0, arg0, S, warnings, stop = _prologue(prob, touched)
     if stop:

@@ -1,0 +1,373 @@
+"""Pass 2, ``reorient = "estimate"``: estimate the tracker's orientation error at a grasp.
+
+The paper's direct search (:mod:`grasptrace.search`) picks, among rotations up to 60° that
+remove the penetration, the one that brings the segments near the object in the measured
+pose closest to it. It removes the penetration; it does not estimate the error: a digit the
+error put beyond the cost radius is never pulled back, segments the error brought within it
+are pulled in, and rotations of 30-40° are accepted though no tracker errs that much.
+
+This module estimates the error instead, as the rotation ``w`` (a rotation vector about the
+pivot, the tracker sensor) of least energy
+
+``E(w) = sum_s a_s min(d_s(w)+, c)² / c²  +  sum_s (p_s(w) / tau)²  +  |w|² / sigma²``
+
+- ``d_s(w)``: segment s's least surface distance to the object in the corrected pose, ``p_s``
+  its penetration (depth of the deepest object point inside it). A held object is touched:
+  segments that the correction can bring onto its surface are drawn to it, each at most
+  ``a_s`` (the search's segment weights), whatever its distance: a digit held 2 cm clear
+  costs the same whether it is 2 or 5 cm off, so it does not pull the hand toward it
+  (the truncation ``c``, ``contact_radius``) [ours].
+- the true hand does not penetrate the object: penetration costs ``(p / tau)²`` [ours:
+  soft, not a hard bound, because the glove's per-joint errors close the measured fingers a
+  few millimetres into the object, which no rotation of the whole hand undoes].
+- a magnetic tracker errs by degrees, not tens of degrees: a Gaussian prior of ``sigma`` per
+  axis [ours: the paper reports errors of 3-12° at grasps; the prior also fixes the rotations
+  the contacts do not determine (sliding along a cylinder) at the least correction].
+
+Unlike the search, the segments that count are decided in the corrected pose, not the
+measured one. The energy is minimized over a cubic grid of rotation vectors within
+``max_deg`` (step ``coarse_step_deg``), then refined around the best ``n_refine`` grid
+points on finer grids down to ``fine_step_deg``. Distances use the same exact kernels as the
+search (:mod:`grasptrace.proximity`), on the object points that can come within reach of
+each segment (a k-d tree query with the largest motion of the segment over the grid).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from grasptrace import hand
+from grasptrace.errors import ConfigError
+from grasptrace.proximity import GeometryInputError, _segment_arrays
+from grasptrace.transforms import make_transform
+
+__all__ = ["CorrectionConfig", "estimate_correction", "rotation_grid"]
+
+
+@dataclass(frozen=True)
+class CorrectionConfig:
+    """Parameters of the tracker-error estimate (all [ours]).
+
+    Defaults tuned on the leaf suite of seeds 2800000+ (66 grasps, paper's tracker error 3-12°
+    with a penetrating axis, glove noise 1-3°; ``tools/tune_reorient.py``): prior 6°, radius
+    1 cm, tau 1 mm gave 80.3 % leaf; tau 2 mm 83.3 %; tau 2 mm with prior 5° and radius 7 mm
+    84.8 % (the paper's search 83.3 %), the corrected hand closer to the truth in 86 % of the
+    grasps (search 53 %). Priors 4-9°, radii 7-15 mm and tau 0.5-3 mm all gave 79-85 %.
+
+    Attributes
+    ----------
+    prior_deg : float
+        Std of the tracker's orientation error per axis, degrees [ours: the paper's 3-12°].
+    max_deg : float
+        Largest correction considered, degrees.
+    contact_radius : float
+        Truncation ``c`` of the contact term, m: a segment farther than this from the object
+        costs the same at any distance [ours: 7 mm; a touching digit is a few millimetres from
+        the surface once the error is undone, while digits held clear stand 1-2 cm off; at
+        the 1 cm contact tolerance those were pulled in].
+    penetration_scale : float
+        ``tau``, m: a segment ``tau`` deep in the object costs as much as one segment held
+        ``c`` off [ours: 2 mm, the depth to which a glove's per-joint errors close measured
+        fingers into an object they hold].
+    coarse_step_deg, fine_step_deg : float
+        Grid steps of the first and of the last stage, degrees.
+    n_refine : int
+        Grid points refined after the coarse stage (distinct local minima are kept apart).
+    max_penetration : float
+        A correction whose penetration is at most this (m) is reported feasible.
+    """
+
+    prior_deg: float = 5.0
+    max_deg: float = 15.0
+    contact_radius: float = 0.007
+    penetration_scale: float = 0.002
+    coarse_step_deg: float = 2.5
+    fine_step_deg: float = 0.4
+    n_refine: int = 3
+    max_penetration: float = 0.001
+
+    def __post_init__(self) -> None:
+        for name in ("prior_deg", "max_deg", "contact_radius", "penetration_scale",
+                     "coarse_step_deg", "fine_step_deg"):  # fmt: skip
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"CorrectionConfig.{name} must be positive, found {value!r}")
+        if self.fine_step_deg > self.coarse_step_deg:
+            raise ConfigError(
+                "CorrectionConfig.fine_step_deg must not exceed coarse_step_deg, found "
+                f"{self.fine_step_deg!r} > {self.coarse_step_deg!r}"
+            )
+        if int(self.n_refine) < 1:
+            raise ConfigError(f"CorrectionConfig.n_refine must be >= 1, found {self.n_refine!r}")
+        if not (np.isfinite(self.max_penetration) and self.max_penetration >= 0):
+            raise ConfigError(
+                f"CorrectionConfig.max_penetration must be >= 0 m, found {self.max_penetration!r}"
+            )
+
+
+def rotation_grid(step_deg: float, max_deg: float, *, centre=None) -> np.ndarray:
+    """Rotation vectors on a cubic grid of the given step within a ball.
+
+    Parameters
+    ----------
+    step_deg : float
+        Grid step, degrees.
+    max_deg : float
+        Ball radius, degrees (about ``centre``).
+    centre : (3,) float, optional
+        Ball centre, rad (default 0); the grid is offset to contain it.
+
+    Returns
+    -------
+    (k, 3) float
+        Rotation vectors, rad; the centre first.
+    """
+    n = int(np.floor(max_deg / step_deg + 1e-9))
+    g = np.arange(-n, n + 1) * step_deg
+    W = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    W = W[np.linalg.norm(W, axis=1) <= max_deg + 1e-9]
+    W = W[np.argsort(np.linalg.norm(W, axis=1), kind="stable")]
+    c = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
+    return np.radians(W) + c
+
+
+def _bone_distances(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(m, k) distances from points P (m, 3) to the segments [A_j, B_j] (k, 3), by matrix
+    products (the expansion of |p - a - t d|², exact up to rounding of ~1e-9 m here)."""
+    D = B - A
+    pd = P @ D.T
+    pa = P @ A.T
+    ad = np.einsum("ki,ki->k", A, D)
+    dd = np.einsum("ki,ki->k", D, D)
+    aa = np.einsum("ki,ki->k", A, A)
+    pp = np.einsum("mi,mi->m", P, P)[:, None]
+    t = np.clip((pd - ad) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    sq = pp - 2.0 * (pa + t * pd) + aa + 2.0 * t * ad + t * t * dd
+    return np.sqrt(np.maximum(sq, 0.0))
+
+
+def _palm_distances(P: np.ndarray, C: np.ndarray, half_thickness: float) -> np.ndarray:
+    """(m, k) surface distances from points P (m, 3) to palm slabs with corners C (k, 4, 3):
+    the distance to the quadrilateral (its plane through the diagonals' normal where the
+    point projects inside, else the nearest edge) minus the half thickness. Exact for a
+    planar convex quadrilateral (the palm of hand-model.md is one to within a millimetre)."""
+    n = np.cross(C[:, 2] - C[:, 0], C[:, 3] - C[:, 1])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    height = np.abs(P @ n.T - np.einsum("ki,ki->k", C[:, 0], n))
+    inside_pos = np.ones(height.shape, dtype=bool)
+    inside_neg = np.ones(height.shape, dtype=bool)
+    edge = np.full(height.shape, np.inf)
+    for i in range(4):  # the quadrilateral's four edges
+        a, b = C[:, i], C[:, (i + 1) % 4]
+        g = np.cross(n, b - a)
+        side = P @ g.T - np.einsum("ki,ki->k", g, a)
+        inside_pos &= side >= 0
+        inside_neg &= side <= 0
+        edge = np.minimum(edge, _bone_distances(P, a, b))
+    return np.where(inside_pos | inside_neg, height, edge) - half_thickness
+
+
+class _Geometry:
+    """The hand relative to the pivot and the object points each segment can reach."""
+
+    def __init__(self, segments, pivot_W, object_points_W) -> None:
+        a, b, radius, palm, valid = _segment_arrays(segments)
+        if a.shape[0] != 1:
+            raise GeometryInputError(
+                f"estimate_correction takes one frame of segments, found n = {a.shape[0]}"
+            )
+        pivot = np.asarray(pivot_W, dtype=float)
+        if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
+            raise GeometryInputError(f"pivot_W must be a finite (3,) point, found {pivot!r}")
+        X = np.asarray(object_points_W, dtype=float)
+        if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] == 0 or not np.all(np.isfinite(X)):
+            raise GeometryInputError(
+                f"object_points_W must be finite with shape (m, 3), m >= 1, found {X.shape}"
+            )
+        self.pivot = pivot
+        self.X = X - pivot
+        self.valid = valid[0]
+        self.radius = radius
+        self.h = float(segments.palm_half_thickness)
+        self.a = np.where(self.valid[1:, None], a[0], pivot) - pivot  # (15, 3)
+        self.b = np.where(self.valid[1:, None], b[0], pivot) - pivot
+        self.palm = (palm[0] if self.valid[0] else np.broadcast_to(pivot, (4, 3))) - pivot
+        self.tree = cKDTree(self.X)
+        # Per segment: centre, half extent (its points lie within it of the centre), and the
+        # largest distance of its vertices from the pivot (a rotation by t moves every point
+        # of the segment by at most 2 sin(t / 2) times it).
+        centre = np.concatenate([[self.palm.mean(axis=0)], 0.5 * (self.a + self.b)])
+        half = np.concatenate(
+            [
+                [np.max(np.linalg.norm(self.palm - self.palm.mean(axis=0), axis=1))],
+                0.5 * np.linalg.norm(self.b - self.a, axis=1),
+            ]  # fmt: skip
+        )
+        reach = np.concatenate(
+            [[np.max(np.linalg.norm(self.palm, axis=1))],
+             np.maximum(np.linalg.norm(self.a, axis=1), np.linalg.norm(self.b, axis=1))]
+        )  # fmt: skip
+        self.centre, self.half, self.reach = centre, half, reach
+        self.thick = np.concatenate([[self.h], radius])
+
+    def pools(self, W: np.ndarray, band: float) -> list[np.ndarray]:
+        """Per segment, the object points that can lie within ``band`` of its surface at any
+        rotation of ``W`` (indices into the object points)."""
+        R = Rotation.from_rotvec(W).as_matrix()
+        centres = np.einsum("kij,sj->ksi", R, self.centre)  # (k, 16, 3)
+        mid = centres.mean(axis=0)
+        spread = np.max(np.linalg.norm(centres - mid, axis=2), axis=0)
+        r = band + self.half + self.thick + spread + 1e-9
+        return [
+            np.asarray(self.tree.query_ball_point(mid[s], r[s]), dtype=int)
+            if self.valid[s]
+            else np.zeros(0, int)
+            for s in range(16)
+        ]
+
+    def distances(self, W: np.ndarray, pools: list[np.ndarray], clip: float) -> np.ndarray:
+        """(k, 16) least surface distances at the rotations ``W``, exact up to ``clip`` (m)
+        and ``clip`` beyond it; +inf for invalid segments."""
+        R = Rotation.from_rotvec(W).as_matrix()
+        out = np.full((len(W), 16), clip)
+        for s in range(16):  # 16 segments, each vectorized over rotations and points
+            if not self.valid[s]:
+                out[:, s] = np.inf
+                continue
+            idx = pools[s]
+            if idx.size == 0:
+                continue
+            P = self.X[idx]
+            if s == 0:
+                d = _palm_distances(P, np.einsum("kij,cj->kci", R, self.palm), self.h)
+            else:
+                d = _bone_distances(P, R @ self.a[s - 1], R @ self.b[s - 1]) - self.radius[s - 1]
+            out[:, s] = np.minimum(d.min(axis=0), clip)
+        return out
+
+
+def _energy(D: np.ndarray, W: np.ndarray, weights: np.ndarray, config: CorrectionConfig):
+    """E(w) of the module docstring for distances D (k, 16) at rotation vectors W (k, 3)."""
+    c = config.contact_radius
+    finite = np.isfinite(D)
+    Df = np.where(finite, D, c)
+    contact = np.sum(weights * (np.clip(Df, 0.0, c) / c) ** 2, axis=1)
+    pen = np.sum((np.maximum(-Df, 0.0) / config.penetration_scale) ** 2, axis=1)
+    prior = np.sum(W * W, axis=1) / np.radians(config.prior_deg) ** 2
+    return contact + pen + prior
+
+
+def estimate_correction(
+    segments,
+    pivot_W: np.ndarray,
+    object_points_W: np.ndarray,
+    *,
+    config: CorrectionConfig = CorrectionConfig(),
+    weights: np.ndarray | None = None,
+):
+    """Estimate the tracker's orientation error at a grasp (see the module docstring).
+
+    Parameters
+    ----------
+    segments : grasptrace.hand.HandSegments
+        One frame (n == 1) of the measured hand in W, metres.
+    pivot_W : (3,) float
+        The point the hand rotates about (tracker sensor; the wrist for keypoint input), m.
+    object_points_W : (m, 3) float
+        Object surface points in W, metres, m >= 1.
+    config : CorrectionConfig
+    weights : (16,) float, optional
+        Per-segment contact weights ``a_s`` (default ``hand.SEGMENT_WEIGHTS``).
+
+    Returns
+    -------
+    grasptrace.search.Reorientation
+        The correction (``R`` about the pivot); ``cost_before``/``cost_after`` are the energy
+        at the identity and at the estimate, ``candidate_index`` is -1 (no candidate list),
+        ``cost_segments`` the segments within ``contact_radius`` after the correction,
+        ``n_feasible`` the grid rotations within ``max_penetration``, ``n_evaluated`` the
+        rotations evaluated. The estimate is the least energy on the finest grid; it is
+        reported converged (no warning) when it is not on the boundary of the ``max_deg`` ball.
+    """
+    from grasptrace.proximity import segment_surface_distances
+    from grasptrace.search import Reorientation
+
+    geo = _Geometry(segments, pivot_W, object_points_W)
+    w = np.asarray(hand.SEGMENT_WEIGHTS if weights is None else weights, dtype=float)
+    warnings: list[str] = []
+    if not geo.valid.any():
+        warnings.append("no hand segment has geometry; the hand was not re-oriented")
+    elif not geo.valid.all():
+        missing = ", ".join(n for n, v in zip(hand.SEGMENT_NAMES, geo.valid, strict=True) if not v)
+        warnings.append(
+            "segments without geometry (missing keypoints) were left out of the estimate: "
+            + missing
+        )
+    clip = config.contact_radius
+    W = rotation_grid(config.coarse_step_deg, config.max_deg)
+    pools = geo.pools(W, clip)
+    D = geo.distances(W, pools, clip)
+    E = _energy(D, W, w, config)
+    n_eval = len(W)
+    n_feasible = int(np.sum(np.max(np.maximum(-np.where(np.isfinite(D), D, 0), 0), axis=1)
+                            <= config.max_penetration))  # fmt: skip
+    e_identity = float(E[0])
+    # Refine the best grid points that are not neighbours of a better one (distinct minima).
+    order = np.argsort(E, kind="stable")
+    seeds: list[np.ndarray] = []
+    step = np.radians(config.coarse_step_deg)
+    for i in order:
+        if all(np.linalg.norm(W[i] - s) > 1.5 * step for s in seeds):
+            seeds.append(W[i])
+        if len(seeds) >= config.n_refine:
+            break
+    best_w, best_e = W[order[0]], float(E[order[0]])
+    for s in seeds:
+        centre, st = s, config.coarse_step_deg
+        while st > config.fine_step_deg + 1e-9:
+            st = max(st / 3.0, config.fine_step_deg)
+            Wl = rotation_grid(st, 1.5 * 3.0 * st, centre=centre)
+            Wl = Wl[np.linalg.norm(Wl, axis=1) <= np.radians(config.max_deg) + 1e-12]
+            pl = geo.pools(Wl, clip)
+            El = _energy(geo.distances(Wl, pl, clip), Wl, w, config)
+            n_eval += len(Wl)
+            j = int(np.argmin(El))
+            centre = Wl[j]
+            if El[j] < best_e:
+                best_w, best_e = Wl[j], float(El[j])
+    angle = float(np.linalg.norm(best_w))
+    if angle > np.radians(config.max_deg) - np.radians(config.fine_step_deg):
+        warnings.append(
+            f"the tracker-error estimate reached the largest correction considered "
+            f"({config.max_deg:g}°): the hand's error may be larger, or the contacts ambiguous"
+        )
+    R = Rotation.from_rotvec(best_w).as_matrix()
+    T = make_transform(R, geo.pivot - R @ geo.pivot)
+    X = geo.X + geo.pivot
+    d_before = segment_surface_distances(segments, X)[0].min(axis=1)
+    d_after = segment_surface_distances(segments.transformed(T), X)[0].min(axis=1)
+    pen_b = float(max(0.0, -np.min(d_before))) if np.isfinite(d_before).any() else 0.0
+    pen_a = float(max(0.0, -np.min(d_after))) if np.isfinite(d_after).any() else 0.0
+    return Reorientation(
+        R=R,
+        axis=best_w / angle if angle > 0 else np.zeros(3),
+        angle_deg=float(np.degrees(angle)),
+        T_W_correction=T,
+        cost_before=e_identity,
+        cost_after=best_e,
+        penetration_before=pen_b,
+        penetration_after=pen_a,
+        feasible=bool(pen_a <= config.max_penetration),
+        n_feasible=n_feasible,
+        warnings=tuple(warnings),
+        candidate_index=-1,
+        cost_segments=geo.valid & (d_after <= config.contact_radius),
+        distance_before=d_before,
+        distance_after=d_after,
+        n_evaluated=int(n_eval),
+        penetration_bound=float(config.max_penetration),
+    )
