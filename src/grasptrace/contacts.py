@@ -138,6 +138,10 @@ class ContactWeb:
         Contact tolerance used, m.
     warnings : tuple of str
         Human-readable remarks (e.g. segments skipped because their keypoints are missing).
+    distances : (16,) float ndarray or None
+        Every segment's surface distance to the object as the touching test saw it, m (+inf
+        for invalid segments); None when not known. The taxonomy's confidence uses it (how
+        far each segment is from the tolerance).
     """
 
     contacts: tuple[Contact, ...]
@@ -146,6 +150,7 @@ class ContactWeb:
     n1: int
     tolerance: float = DEFAULT_CONTACT_TOLERANCE
     warnings: tuple[str, ...] = field(default=())
+    distances: np.ndarray | None = field(default=None, repr=False)
 
     def contact(self, segment: str) -> Contact | None:
         """The contact of `segment`, or None if it does not touch."""
@@ -326,6 +331,7 @@ def contact_web(
         n1=n1,
         tolerance=float(tolerance),
         warnings=tuple(warnings),
+        distances=np.where(valid, distance, np.inf),
     )
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "circle_fit_in_plane",
     "circular_error",
     "classify_grasp",
+    "contact_spread",
     "grasp_block",
     "normal_eigenvalue_ratio",
     "prismatic_error",
@@ -96,12 +97,21 @@ class TaxonomyConfig:
     hook_min_fingers : int
         Non-thumb fingers touching with non-distal segments needed for a hook [ours],
         default 2.
+    shape_tie_margin : float
+        Where the prismatic and the circular errors of a fingertip grasp (n >= 3) differ by at
+        most this, the shape is decided by a second criterion, the contacts' spread around
+        the fitted circle (:func:`contact_spread`) [ours: 0.05. Both errors are in [0, 2];
+        three fingertips on a cap's top face make both exactly 1.000, and a millimetre of
+        localization then flipped the label; the spread tells a ring of contacts (circular)
+        from two opposed sides (prismatic) whatever the normals]. 0 keeps the first criterion
+        alone (ties to prismatic).
     """
 
     cylindrical_eigenvalue_ratio: float = 0.06
     volar_min_digits: int = 1
     min_pinch_digits: int = 2
     hook_min_fingers: int = 2
+    shape_tie_margin: float = 0.05
 
     def __post_init__(self) -> None:
         if not 0.0 < self.cylindrical_eigenvalue_ratio < 1.0 / 3.0:
@@ -114,6 +124,10 @@ class TaxonomyConfig:
             value = getattr(self, name)
             if not 0 <= value <= 5:
                 raise ConfigError(f"TaxonomyConfig.{name} must be in 0..5, got {value}")
+        if not (math.isfinite(self.shape_tie_margin) and 0.0 <= self.shape_tie_margin <= 2.0):
+            raise ConfigError(
+                f"TaxonomyConfig.shape_tie_margin must be in [0, 2], got {self.shape_tie_margin}"
+            )
 
 
 @dataclass(frozen=True)
@@ -131,6 +145,17 @@ class GraspLabel:
     path : tuple of str
         Each rule tried and its outcome, with the numbers that decided it.
     warnings : tuple of str
+    confidence : float
+        The margin to the next rule, in [0, 1]: the smallest of the decisions' margins along
+        the path, each relative to its own threshold and clipped at 1 [ours]. A segment at
+        surface distance d with tolerance tol counts ``|d - tol| / tol`` (every valid segment
+        can change the label by touching or not), the volar eigenvalue ratio
+        ``|ratio - limit| / limit``, the fingertip shape ``|prismatic - circular error|`` (or,
+        within ``shape_tie_margin``, the second criterion's relative margin). 1 when no
+        decision was near a threshold; near 0, a small change of the hand or the object moves
+        the grasp to another leaf.
+    confidence_rule : str
+        Which decision gave the confidence (empty when 1 without a decision).
     """
 
     id: str
@@ -138,20 +163,50 @@ class GraspLabel:
     grasp_class: str | None
     path: tuple[str, ...]
     warnings: tuple[str, ...] = ()
+    confidence: float = 1.0
+    confidence_rule: str = ""
 
     def to_json(self) -> dict:
-        """``{"id", "class", "name", "decision_path"}`` of the task.json grasp block (§7)."""
+        """``{"id", "class", "name", "decision_path", "confidence", "confidence_rule"}`` of the
+        task.json grasp block (§7)."""
         return {
             "id": self.id,
             "class": self.grasp_class,
             "name": self.name,
             "decision_path": list(self.path),
+            "confidence": float(self.confidence),
+            "confidence_rule": self.confidence_rule,
         }
 
 
-def _label(leaf: str, path: list[str], warnings: list[str]) -> GraspLabel:
+def _label(
+    leaf: str, path: list[str], warnings: list[str], margins: list[tuple[float, str]] | None = None
+) -> GraspLabel:
     name, grasp_class = LEAVES[leaf]
-    return GraspLabel(leaf, name, grasp_class, tuple(path), tuple(warnings))
+    value, rule = min(margins or [(1.0, "")], key=lambda m: m[0])
+    return GraspLabel(
+        leaf, name, grasp_class, tuple(path), tuple(warnings), float(min(max(value, 0.0), 1.0)),
+        rule,
+    )  # fmt: skip
+
+
+def _contact_margin(web: ContactWeb) -> list[tuple[float, str]]:
+    """The segment nearest the contact tolerance, as a (relative margin, sentence) pair."""
+    if web.distances is None:
+        return []
+    d = np.asarray(web.distances, dtype=float)
+    ok = np.isfinite(d)
+    if not ok.any() or not web.tolerance > 0:
+        return []
+    rel = np.where(ok, np.abs(d - web.tolerance) / web.tolerance, np.inf)
+    i = int(np.argmin(rel))
+    from grasptrace.hand import SEGMENT_NAMES
+
+    return [(
+        float(min(rel[i], 1.0)),
+        f"{SEGMENT_NAMES[i]} at {d[i] * 1000:.1f} mm from the object, contact tolerance "
+        f"{web.tolerance * 1000:.1f} mm",
+    )]  # fmt: skip
 
 
 def _yes(flag: bool) -> str:
@@ -414,12 +469,55 @@ def circular_error(positions: np.ndarray, normals: np.ndarray) -> tuple[float, C
     return float(fit.rms / fit.radius + np.mean(1.0 - np.abs(cos))), fit
 
 
+def contact_spread(positions: np.ndarray, fit: CircleFit) -> tuple[bool, float, float, float]:
+    """The second criterion of prismatic vs circular: how evenly the contacts ring the circle.
+
+    The contacts' directions from the fitted circle's centre, in its plane: k contacts spread
+    evenly around it (circular grasps: tripod, disc) leave a largest angular gap of 360°/k;
+    fingers side by side opposite the thumb (prismatic) leave one near 180°. The grasp is
+    circular when the largest gap is below the midpoint ``(360°/k + 180°) / 2`` [ours].
+
+    Parameters
+    ----------
+    positions : (k, 3) float
+        Contact positions, m, k >= 3.
+    fit : CircleFit
+        Their circle.
+
+    Returns
+    -------
+    circular : bool
+    gap_deg : float
+        Largest angular gap between neighbouring contacts, degrees.
+    split_deg : float
+        The midpoint it is compared with, degrees.
+    margin : float
+        ``|gap - split| / (split - 360/k)``, clipped to [0, 1].
+    """
+    p = np.asarray(positions, dtype=float) - fit.center
+    e1 = np.cross(fit.plane_normal, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.1:
+        e1 = np.cross(fit.plane_normal, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(fit.plane_normal, e1)
+    ang = np.sort(np.degrees(np.arctan2(p @ e2, p @ e1)))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 360.0]]))
+    gap = float(gaps.max())
+    k = len(ang)
+    even = 360.0 / k
+    split = 0.5 * (even + 180.0)
+    margin = min(abs(gap - split) / (split - even), 1.0)
+    return gap < split, gap, split, float(margin)
+
+
 def rule_prismatic_over_circular(
-    web: ContactWeb, vf: VirtualFingers
+    web: ContactWeb, vf: VirtualFingers, *, tie_margin: float = 0.0
 ) -> tuple[bool, str, float, float]:
     """Fingertip grasp: does the prismatic shape fit at least as well as the circular one?
 
-    Always prismatic for two digits. Ties go to prismatic.
+    Always prismatic for two digits. Where the two errors differ by at most ``tie_margin``
+    the contacts' spread around the circle decides (:func:`contact_spread`); exact ties
+    with ``tie_margin = 0`` go to prismatic.
 
     Returns
     -------
@@ -447,6 +545,18 @@ def rule_prismatic_over_circular(
         c_text = "circular error = inf (contacts collinear)"
     else:
         c_text = f"circular error {c_err:.3f} (radius {fit.radius * 1000:.1f} mm)"
+    if fit is not None and tie_margin > 0 and abs(p_err - c_err) <= tie_margin:
+        circular, gap, split, _ = contact_spread(pos, fit)
+        verdict = "circular" if circular else "prismatic"
+        return (
+            not circular,
+            f"prismatic error {p_err:.3f} and {c_text} within the tie margin {tie_margin:g}:"
+            f" decided by the contacts' spread around the circle: largest angular gap"
+            f" {gap:.0f}° {'<' if circular else '>='} {split:.0f}° (even spread of"
+            f" {len(pos)}: {360 / len(pos):.0f}°, two opposed sides: 180°): {verdict}",
+            p_err,
+            c_err,
+        )
     prismatic = p_err <= c_err
     verdict = "prismatic" if prismatic else "circular"
     return (
@@ -455,6 +565,23 @@ def rule_prismatic_over_circular(
         p_err,
         c_err,
     )
+
+
+def _shape_margin(web: ContactWeb, p_err: float, c_err: float, cfg: TaxonomyConfig):
+    """(relative margin, sentence) of the fingertip shape decision."""
+    if not math.isfinite(c_err):
+        return (1.0, "fingertip shape: prismatic (no circle)")
+    diff = abs(p_err - c_err)
+    if cfg.shape_tie_margin > 0 and diff <= cfg.shape_tie_margin:
+        pos = np.array([c.position for c in web.contacts if c.segment != "palm"])
+        fit = circle_fit_in_plane(pos)
+        if fit is not None:
+            _, gap, split, margin = contact_spread(pos, fit)
+            return (
+                margin,
+                f"fingertip shape by spread: largest gap {gap:.0f}° against {split:.0f}°",
+            )
+    return (min(diff, 1.0), f"fingertip shape: prismatic {p_err:.3f} against circular {c_err:.3f}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -489,7 +616,7 @@ def classify_grasp(
     warnings: list[str] = []
     if not web.contacts:
         path.append(f"segments touching (tolerance {web.tolerance * 1000:.1f} mm): none")
-        return _label("none", path, warnings)
+        return _label("none", path, warnings, _contact_margin(web))
     path.append(
         f"segments touching (tolerance {web.tolerance * 1000:.1f} mm): "
         f"{len(web.contacts)} ({', '.join(web.touching_segments)}); N0 = {web.n0}, N1 = {web.n1}"
@@ -500,6 +627,7 @@ def classify_grasp(
             f"virtual fingers: {groups}; grasp cohesive index {vf.grasp_cohesive_index:.3f}"
         )
     _directions(web, vf)  # fail early on a mismatched web / virtual fingers pair
+    margins = _contact_margin(web)
 
     palm, text = rule_palm_touches(web)
     path.append(text)
@@ -513,44 +641,54 @@ def classify_grasp(
         )
         if not ok:
             warnings.append("the palm touches the object but too few digits do to hold it")
-            return _label("unknown", path, warnings)
+            return _label("unknown", path, warnings, margins)
         cylindrical, text = rule_cylindrical(web, cfg)
         path.append(text)
+        limit = cfg.cylindrical_eigenvalue_ratio
+        ratio = normal_eigenvalue_ratio(web)
+        margins.append((
+            min(abs(ratio - limit) / limit, 1.0),
+            f"volar shape: eigenvalue ratio {ratio:.3f} against {limit:g}",
+        ))  # fmt: skip
         if not cylindrical:
-            return _label("volar.spherical", path, warnings)
+            return _label("volar.spherical", path, warnings, margins)
         path.append(thumb_text)
         return _label(
-            "volar.cylindrical.type2" if thumb else "volar.cylindrical.type1", path, warnings
-        )
+            "volar.cylindrical.type2" if thumb else "volar.cylindrical.type1", path, warnings,
+            margins,
+        )  # fmt: skip
 
     path.append(thumb_text)
     if not thumb:
         hook, text = rule_hook(web, cfg)
         path.append(text)
-        return _label("nonvolar.composite.hook" if hook else "unknown", path, warnings)
+        return _label("nonvolar.composite.hook" if hook else "unknown", path, warnings, margins)
 
     enough = web.n0 >= cfg.min_pinch_digits
     path.append(f"digits touching: {web.n0} {'>=' if enough else '<'} {cfg.min_pinch_digits}")
     if not enough:
-        return _label("unknown", path, warnings)
+        return _label("unknown", path, warnings, margins)
 
     distal, text = rule_only_distal(web)
     path.append(text)
     if distal:
-        prismatic, text, _, _ = rule_prismatic_over_circular(web, vf)
+        prismatic, text, p_err, c_err = rule_prismatic_over_circular(
+            web, vf, tie_margin=cfg.shape_tie_margin
+        )
         path.append(text)
+        margins.append(_shape_margin(web, p_err, c_err, cfg))
         if prismatic:
-            return _label(f"nonvolar.fingertip.prismatic.{web.n0}", path, warnings)
+            return _label(f"nonvolar.fingertip.prismatic.{web.n0}", path, warnings, margins)
         leaf = "tripod" if web.n0 == 3 else "disc"
         path.append(f"circular with N0 = {web.n0}: {leaf}")
-        return _label(f"nonvolar.fingertip.circular.{leaf}", path, warnings)
+        return _label(f"nonvolar.fingertip.circular.{leaf}", path, warnings, margins)
 
     lateral, text = rule_lateral_pinch(web, segments)
     path.append(text)
     if lateral:
-        return _label("nonvolar.composite.lateral_pinch", path, warnings)
+        return _label("nonvolar.composite.lateral_pinch", path, warnings, margins)
     path.append("thumb and non-distal segments touch: prismatic pinch")
-    return _label("nonvolar.composite.prismatic_pinch", path, warnings)
+    return _label("nonvolar.composite.prismatic_pinch", path, warnings, margins)
 
 
 def grasp_block(web: ContactWeb, vf: VirtualFingers, label: GraspLabel) -> dict:
