@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import dataclasses
 import json
 import os
 import pathlib
@@ -134,6 +135,32 @@ def pelt_breakpoints(t, signals, penalty: float) -> list[float]:
 # --------------------------------------------------------------------------- one recording
 
 
+def _orientation_errors(rec_path: pathlib.Path, an, f) -> dict:
+    """The measured and the corrected hand's orientation error against the truth at the grasp
+    frame, degrees: what re-orientation exists to reduce (issue 16)."""
+    truth_file = rec_path / "truth" / "hand.csv"
+    if not truth_file.is_file():
+        return {}
+    from grasptrace.transforms import transform_from_pos_quat_wxyz
+
+    ref = np.loadtxt(truth_file, delimiter=",", skiprows=1, ndmin=2)
+    k = f.grasp_frame
+    t = float(an.track.t[k])
+    i = int(np.clip(np.searchsorted(ref[:, 0], t), 0, len(ref) - 1))
+    R_true = transform_from_pos_quat_wxyz(ref[i, 1:4], ref[i, 4:8])[:3, :3]
+    R_meas = an.track.T_W_Hs[k][:3, :3]
+    reo = f.grasp.get("reorientation")
+    C = np.asarray(reo["T_world_correction"])[:3, :3] if reo else np.eye(3)
+
+    def angle(R: np.ndarray) -> float:
+        return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+    return {
+        "ori_err_before": angle(R_meas @ R_true.T),
+        "ori_err_after": angle(C @ R_meas @ R_true.T),
+    }
+
+
 def evaluate(rec_path: pathlib.Path, config: Config) -> dict:
     rec = load_recording(rec_path)
     truth = rec.truth
@@ -173,6 +200,7 @@ def evaluate(rec_path: pathlib.Path, config: Config) -> dict:
             "repetitive_true": tr.get("repetitive"),
             "repetitive_found": list(f.repetitive),
         }
+        row.update(_orientation_errors(rec_path, an, f))
         mesh = meshes.get(tr["object"])
         if mesh is not None and f.object_name == tr["object"]:
             sym = symmetry_of(mesh)
@@ -258,6 +286,16 @@ def summarize(rows: list[dict], label: str) -> list[str]:
         )
     obj_ok = sum(p["object_found"] == p["object_true"] for p in pairs)
     lines.append(f"- moved object identified: {obj_ok}/{len(pairs)}")
+    ob = [p["ori_err_before"] for p in pairs if "ori_err_before" in p]
+    oa = [p["ori_err_after"] for p in pairs if "ori_err_after" in p]
+    if ob:
+        closer = sum(a < b for a, b in zip(oa, ob, strict=True))
+        lines.append(
+            f"- hand orientation error against the truth at the grasp frame: measured median"
+            f" {statistics.median(ob):.2f}° (p90 {pct(ob, 90):.1f}°), corrected median"
+            f" {statistics.median(oa):.2f}° (p90 {pct(oa, 90):.1f}°); corrected closer to the"
+            f" truth in {closer}/{len(ob)} ({100 * closer / len(ob):.0f} %)"
+        )
     leaf_ok = sum(p["leaf_found"] == p["leaf_true"] for p in pairs)
     cls_ok = sum(p["class_found"] == p["class_true"] for p in pairs)
     lines.append(
@@ -406,6 +444,17 @@ def main(argv=None) -> int:
         "(run n processes to use n cores)",
     )
     ap.add_argument(
+        "--bias-model",
+        default="metal",
+        choices=("metal", "penetrating"),
+        help="tracker error of the leaf suite (simulator bias_model)",
+    )
+    ap.add_argument(
+        "--reorient",
+        default="paper",
+        help="comma-separated SearchConfig.reorient methods run on the leaf suite",
+    )
+    ap.add_argument(
         "--no-margin-too",
         action="store_true",
         help="also run the leaf suite with margin 0 (grasps on thresholds)",
@@ -439,6 +488,8 @@ def main(argv=None) -> int:
     for _ in range(ap_screw):
         plan["screw"].append(("paper-screw", seed))
         seed += 1
+    methods = [m for m in args.reorient.split(",") if m]
+    by_method: dict[str, list[dict]] = {m: [] for m in methods}
     results: dict[str, list[dict]] = {}
     results_noreo: list[dict] = []
     t_start = time.perf_counter()
@@ -454,11 +505,17 @@ def main(argv=None) -> int:
             if args.simulate_only and position % part_n != part_i:
                 continue
             overrides = {
-                "leaves": {"bias_deg": (3.0, 12.0), "label_margin_m": args.leaf_margin},
+                "leaves": {
+                    "bias_deg": (3.0, 12.0),
+                    "label_margin_m": args.leaf_margin,
+                    "bias_model": args.bias_model,
+                },  # fmt: skip
                 "leaves-m0": {"bias_deg": (3.0, 12.0)},
                 "screw": {"screw_hz": (0.3, 1.5)},
             }.get(group, {})
             suffix = f"-m{args.leaf_margin * 1000:g}" if group == "leaves" else ""
+            if group == "leaves" and args.bias_model != "metal":
+                suffix += f"-{args.bias_model}"
             # A leaf whose grasp cannot be synthesized for a seed takes a spare seed, so that
             # every leaf has --leaf-n recordings.
             spares = [s0 + 1_000_000 * k for k in range(4 if group.startswith("leaves") else 1)]
@@ -478,7 +535,13 @@ def main(argv=None) -> int:
                 continue
             if args.simulate_only:
                 continue
-            results[group].append(cached_evaluate(path, Config(), args.tag + "reo"))
+            if group == "leaves":
+                for method in methods:
+                    cfg = Config(search=dataclasses.replace(Config().search, reorient=method))
+                    by_method[method].append(cached_evaluate(path, cfg, args.tag + method))
+                results[group].append(by_method[methods[0]][-1])
+            else:
+                results[group].append(cached_evaluate(path, Config(), args.tag + "reo"))
             if group == "leaves":  # what the search buys
                 no_reo = Config(grasp=GraspConfig(reorient=False))
                 results_noreo.append(cached_evaluate(path, no_reo, args.tag + "noreo"))
@@ -491,15 +554,18 @@ def main(argv=None) -> int:
     lines = [f"Command: `.venv/bin/python bench/bench_accuracy.py --n {args.n}"
              f" --leaf-n {args.leaf_n}"
              f" --paper-n {args.paper_n} --seed {args.seed} --leaf-margin {args.leaf_margin}"
+             f" --screw-n {args.screw_n} --bias-model {args.bias_model} --reorient {args.reorient}"
              f"{' --no-margin-too' if args.no_margin_too else ''}`", ""]  # fmt: skip
     lines += summarize(results["mixed"], f"Mixed suite ({len(results['mixed'])} recordings)")
     lines += summarize(results["paper-cylinder"], "Paper 1-task #1: cylinder")
     lines += summarize(results["paper-stick"], "Paper 1-task #2: stick")
     if results.get("screw"):
         lines += summarize(results["screw"], "Screw tasks, twist strokes at 0.3–1.5 Hz")
-    lines += summarize(results["leaves"], f"Leaf suite, tracker bias 3–12°, label margin "
-                       f"{args.leaf_margin * 1000:g} mm, with re-orientation")  # fmt: skip
-    lines += confusion(results["leaves"])
+    for method in methods:
+        lines += summarize(by_method[method], f"Leaf suite, tracker bias 3–12° ({args.bias_model}"
+                           f"), label margin {args.leaf_margin * 1000:g} mm, with re-orientation"
+                           f" '{method}'")  # fmt: skip
+        lines += confusion(by_method[method])
     lines += summarize(results_noreo, "Leaf suite, without re-orientation")
     lines += confusion(results_noreo)
     if results.get("leaves-m0"):
@@ -510,7 +576,7 @@ def main(argv=None) -> int:
     for r in results["mixed"]:
         for k, v in r["timings"].items():
             shares[k] += v
-    tot = sum(shares.values())
+    tot = max(sum(shares.values()), 1e-12)
     lines.append("Time shares of the passes over the mixed suite: " + ", ".join(
         f"{k} {100 * v / tot:.0f} %" for k, v in shares.items()))  # fmt: skip
     if skipped:
@@ -519,8 +585,8 @@ def main(argv=None) -> int:
         lines += [f"- {x}" for x in skipped]
     print("\n".join(lines))
     if args.json:
-        pathlib.Path(args.json).write_text(json.dumps({"rows": results, "noreo": results_noreo},
-                                                      default=float, indent=1))  # fmt: skip
+        doc = {"rows": results, "noreo": results_noreo, "by_method": by_method}
+        pathlib.Path(args.json).write_text(json.dumps(doc, default=float, indent=1))
     return 0
 
 

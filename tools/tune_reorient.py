@@ -1,0 +1,188 @@
+"""Tuning scratch for issue 16: Pass-2 re-orientation variants on cached grasp inputs.
+
+Runs the pipeline once per recording (``reorient = "paper"``), capturing what Pass 2 was given
+at each grasp (averaged measured segments, pivot, localized object points with normals, the
+touched flag) and the true hand rotation at that frame; then re-runs only Pass 2 (the method,
+the contact web, virtual fingers, taxonomy, the pipeline's 2 cm retry of unnamed held grasps)
+for each variant and prints leaf and power/precision accuracy, and the orientation error
+against the truth before and after the correction. Tuning seeds only (2800000+ for issue 16).
+
+    PYTHONPATH=src .venv/bin/python tools/tune_reorient.py --root /tmp/issue16/tune \
+        --variants "paper;estimate;estimate prior_deg=4"
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+import pickle
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from grasptrace import pipeline
+from grasptrace.config import Config
+from grasptrace.contacts import contact_web
+from grasptrace.fingers import virtual_fingers
+from grasptrace.io import load_recording
+from grasptrace.search import reorient
+from grasptrace.taxonomy import classify_grasp
+from grasptrace.transforms import transform_from_pos_quat_wxyz
+
+
+def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
+    f = cache / f"{bundle.name}.pkl"
+    if f.exists():
+        return pickle.loads(f.read_bytes())
+    calls: list[dict] = []
+    real_reorient, real_web = pipeline.reorient, pipeline.contact_web
+
+    def spy_reorient(seg, pivot, pts, config, touched=False):
+        calls.append({"seg": seg, "pivot": pivot, "points": pts, "touched": touched})
+        return real_reorient(seg, pivot, pts, config, touched)
+
+    def spy_web(seg, obj, tol):
+        if calls and "obj" not in calls[-1]:
+            calls[-1]["obj"] = obj
+        return real_web(seg, obj, tol)
+
+    pipeline.reorient, pipeline.contact_web = spy_reorient, spy_web
+    try:
+        rec = load_recording(bundle)
+        an = pipeline.analyze(rec, Config())
+    finally:
+        pipeline.reorient, pipeline.contact_web = real_reorient, real_web
+    truth = rec.truth
+    ref = np.loadtxt(bundle / "truth" / "hand.csv", delimiter=",", skiprows=1, ndmin=2)
+    true_st = truth["subtasks"]
+    out = []
+    # the first call per grasp (retries at 2 cm are re-done by the harness)
+    firsts = [c for c in calls if "obj" in c]
+    gi = 0
+    for st in an.subtasks:
+        if "reorientation" not in st.grasp:
+            continue
+        if gi >= len(firsts):
+            break
+        c = firsts[gi]
+        gi += 1
+        j = int(np.argmin([abs(s["grasp_time"] - st.grasp_time) for s in true_st]))
+        if abs(true_st[j]["grasp_time"] - st.grasp_time) > 1.0:
+            continue
+        k = st.grasp_frame
+        t = float(an.track.t[k])
+        i = int(np.clip(np.searchsorted(ref[:, 0], t), 0, len(ref) - 1))
+        R_true = transform_from_pos_quat_wxyz(ref[i, 1:4], ref[i, 4:8])[:3, :3]
+        out.append(
+            {
+                **c,
+                "bundle": bundle.name,
+                "leaf": true_st[j]["grasp"],
+                "cls": true_st[j]["grasp_class"],
+                "E": an.track.T_W_Hs[k][:3, :3] @ R_true.T,
+                "pipeline_leaf": st.grasp.get("id"),
+                "object_ok": st.object_name == true_st[j]["object"],
+            }
+        )  # noqa: E501
+    f.write_bytes(pickle.dumps(out))
+    return out
+
+
+def angle(R):
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+
+
+def run(e: dict, config: Config):
+    t0 = time.perf_counter()
+    reo = reorient(e["seg"], e["pivot"], e["points"], config.search, e["touched"])
+    seg = e["seg"].transformed(reo.T_W_correction)
+    web = contact_web(seg, e["obj"], config.grasp.contact_tolerance)
+    label = classify_grasp(web, virtual_fingers(web, config.fingers), seg, config.taxonomy)
+    retry = config.grasp.retry_unknown_radius
+    if label.id == "unknown" and e["touched"] and retry > config.search.cost_radius:
+        reo2 = reorient(
+            e["seg"],
+            e["pivot"],
+            e["points"],
+            dataclasses.replace(config.search, cost_radius=retry),
+            e["touched"],
+        )
+        seg2 = e["seg"].transformed(reo2.T_W_correction)
+        web2 = contact_web(seg2, e["obj"], config.grasp.contact_tolerance)
+        l2 = classify_grasp(web2, virtual_fingers(web2, config.fingers), seg2, config.taxonomy)
+        if l2.id not in ("unknown", "none"):
+            reo, label = reo2, l2
+    dt = time.perf_counter() - t0
+    C = reo.T_W_correction[:3, :3]
+    return label, angle(e["E"]), angle(C @ e["E"]), dt, reo
+
+
+def parse_variant(text: str) -> Config:
+    parts = text.split()
+    kw = {"reorient": parts[0]}
+    from grasptrace.hand import SEGMENT_NAMES, SEGMENT_WEIGHTS
+
+    tax = Config().taxonomy
+    for p in parts[1:]:
+        k, v = p.split("=")
+        if k == "tie":
+            tax = dataclasses.replace(tax, shape_tie_margin=float(v))
+            continue
+        if k == "w_nondistal":  # scale of the non-distal segments' weights
+            kw["weights"] = tuple(
+                w if n.endswith("_dist") else w * float(v)
+                for n, w in zip(SEGMENT_NAMES, SEGMENT_WEIGHTS, strict=True)
+            )
+            continue
+        kw[k if k in ("cost_radius",) else f"estimate_{k}"] = float(v)
+    return Config(search=dataclasses.replace(Config().search, **kw), taxonomy=tax)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", required=True)
+    ap.add_argument("--cache", default=None)
+    ap.add_argument("--variants", default="paper;estimate")
+    ap.add_argument("--details", action="store_true")
+    args = ap.parse_args(argv)
+    root = pathlib.Path(args.root)
+    cache = pathlib.Path(args.cache or root.with_name(root.name + "-cache"))
+    cache.mkdir(exist_ok=True)
+    bundles = sorted(p for p in root.iterdir() if (p / "recording.toml").exists())
+    entries = [e for b in bundles for e in capture(b, cache)]
+    print(f"{len(entries)} grasps from {len(bundles)} recordings", file=sys.stderr)
+    for text in args.variants.split(";"):
+        cfg = parse_variant(text)
+        ok = cls = closer = 0
+        before, after, times = [], [], []
+        wrong = []
+        for e in entries:
+            label, b, a, dt, reo = run(e, cfg)
+            ok += label.id == e["leaf"]
+            cls += label.grasp_class == e["cls"]
+            closer += a < b
+            before.append(b)
+            after.append(a)
+            times.append(dt)
+            if label.id != e["leaf"]:
+                wrong.append(
+                    f"  {e['bundle']}: {e['leaf']} -> {label.id} (err {b:.1f} -> {a:.1f}°, "
+                    f"angle {reo.angle_deg:.1f}°, pen {reo.penetration_before * 1000:.1f} -> "
+                    f"{reo.penetration_after * 1000:.1f} mm)"
+                )
+        n = len(entries)
+        print(
+            f"{text:50s} leaf {ok}/{n} {100 * ok / n:.1f} %  class {100 * cls / n:.1f} %  closer "
+            f"{100 * closer / n:.0f} %  err median {statistics.median(before):.2f} -> "
+            f"{statistics.median(after):.2f}°  time median {1000 * statistics.median(times):.0f} ms"
+        )
+        if args.details:
+            print("\n".join(wrong))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
