@@ -812,6 +812,11 @@ def _grasp_text(g: dict) -> str:
             f"</ol><p>Result: <code>{_e(g.get('id'))}</code> — {_e(g.get('name', ''))}"
             f" ({_e(g.get('class') or 'no class')})</p>"
         )
+        if "confidence" in g:  # margin to the next rule (taxonomy.GraspLabel.confidence)
+            parts.append(
+                f"<p>Confidence {float(g['confidence']):.2f}"
+                f" ({_e(g.get('confidence_rule') or 'no decision near a threshold')})</p>"
+            )
     vfs = g.get("virtual_fingers") or []
     if vfs:
         parts.append("<h3>Virtual fingers</h3><ul class='vf'>")
