@@ -9,7 +9,14 @@ growth of the peak resident set over a first search in a fresh process (Linux: V
 resetting it through /proc/self/clear_refs; includes the k-d tree and candidate caches).
 Times are wall clock (perf_counter) and CPU (process_time).
 
-Run: .venv/bin/python bench/bench_search.py [--repeats N]   (one core: taskset -c 0 ...)
+Also times ``reorient = "estimate"`` (:mod:`grasptrace.correction`) on the same scene,
+alternating with the search in the same process, and prints how far each leaves the hand
+from its true orientation (the 8° perturbation). With ``--captured DIR`` (the grasp inputs
+``tools/tune_reorient.py`` caches: measured hand, pivot, localized object at real simulated
+grasps) both methods are timed on every grasp there (Pass 2 for one grasp, one run each).
+
+Run: .venv/bin/python bench/bench_search.py [--repeats N] [--captured DIR]
+(one core: taskset -c 0 ...)
 """
 
 import os
@@ -19,16 +26,20 @@ os.environ["OPENBLAS_NUM_THREADS"] = "1"
 os.environ["MKL_NUM_THREADS"] = "1"
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import glob  # noqa: E402
+import pickle  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
 
 import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
 
 from grasptrace import hand  # noqa: E402
 from grasptrace.rotations import axis_angle_matrices  # noqa: E402
-from grasptrace.search import reorient, reorient_brute_force  # noqa: E402
+from grasptrace.search import SearchConfig, reorient, reorient_brute_force  # noqa: E402
 from grasptrace.transforms import make_transform  # noqa: E402
 
 GRASP = dict(thumb_rotate=70, thumb_mcp=25, thumb_ip=25, thumb_abduction=25,
@@ -46,7 +57,7 @@ def scene():
     pivot = np.zeros(3)  # the wrist
     axis = np.array([0.3, 0.8, -0.5])
     R = axis_angle_matrices(axis / np.linalg.norm(axis), np.deg2rad(8.0))
-    return segs.transformed(make_transform(R, pivot - R @ pivot)), pivot, P
+    return segs.transformed(make_transform(R, pivot - R @ pivot)), pivot, P, R
 
 
 def _status_kb(key):
@@ -66,7 +77,7 @@ import os, sys
 sys.path.insert(0, {here!r})
 from bench_search import _status_kb, scene
 from grasptrace.search import reorient
-segs, pivot, P = scene()
+segs, pivot, P, _ = scene()
 with open("/proc/self/clear_refs", "w") as f:
     f.write("5")  # resets VmHWM (peak RSS) to the current RSS
 before = _status_kb("VmRSS")
@@ -89,8 +100,9 @@ def _rss_peak_delta_mb():
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--captured", default=None, help="folder of tools/tune_reorient.py pickles")
     args = ap.parse_args()
-    segs, pivot, P = scene()
+    segs, pivot, P, R_err = scene()
     reorient(segs, pivot, P)  # warm-up (imports, candidate cache)
     times, cpu = [], []
     for _ in range(args.repeats):
@@ -129,6 +141,39 @@ def main():
     print(f"peak memory of one search (tracemalloc): {peak / 1e6:.1f} MB")
     print("peak RSS growth of a first search in a fresh process: "
           + ("n/a" if rss is None else f"{rss:.1f} MB"))  # fmt: skip
+    est_cfg = dataclasses.replace(SearchConfig(), reorient="estimate")
+    reorient(segs, pivot, P, est_cfg)  # warm-up
+    t_paper, t_est = [], []
+    for _ in range(args.repeats):  # alternating, same process
+        t = time.perf_counter()
+        paper = reorient(segs, pivot, P)
+        t_paper.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        est = reorient(segs, pivot, P, est_cfg)
+        t_est.append(time.perf_counter() - t)
+
+    def residual(R):
+        return np.degrees(Rotation.from_matrix(R @ R_err).magnitude())
+
+    print(f"reorient='estimate': median {np.median(t_est) * 1000:.1f} ms wall over {len(t_est)}"
+          f" runs (the search alternately: {np.median(t_paper) * 1000:.1f} ms); correction"
+          f" {est.angle_deg:.2f} deg, penetration {est.penetration_after * 1e3:.2f} mm; hand"
+          f" orientation error 8.00 deg -> {residual(est.R):.2f} deg (search:"
+          f" {residual(paper.R):.2f} deg)")  # fmt: skip
+    if args.captured:
+        files = sorted(glob.glob(os.path.join(args.captured, "*.pkl")))
+        grasps = [e for f in files for e in pickle.loads(open(f, "rb").read())]
+        per = {"paper": [], "estimate": []}
+        for e in grasps:
+            for name in per:
+                cfg = dataclasses.replace(SearchConfig(), reorient=name)
+                t = time.perf_counter()
+                reorient(e["seg"], e["pivot"], e["points"], cfg, e["touched"])
+                per[name].append(time.perf_counter() - t)
+        for name, ts in per.items():
+            print(f"Pass 2 per grasp, '{name}', {len(ts)} captured grasps: median"
+                  f" {np.median(ts) * 1000:.1f} ms, p90 {np.percentile(ts, 90) * 1000:.1f} ms,"
+                  f" max {np.max(ts) * 1000:.1f} ms")  # fmt: skip
     try:
         print(f"cpu affinity: {sorted(os.sched_getaffinity(0))}; load average: "
               f"{', '.join(f'{x:.2f}' for x in os.getloadavg())}")  # fmt: skip

@@ -10,7 +10,9 @@ from grasptrace.errors import GrasptraceError
 from grasptrace.simulate.sensors import (
     DEFAULT_GLOVE_GAIN_DEG,
     DEFAULT_GLOVE_OFFSET,
+    hold_bias,
     metal_bias,
+    penetrating_rotvec,
     sample_glove,
     sample_times,
     sample_tracker,
@@ -272,3 +274,56 @@ def test_metal_bias_drift_moving_metal_and_overlap_bound():
     # many coincident centres do not add beyond the bound
     many = metal_bias(p[:10], np.zeros((6, 3)), 5.0, 0.1, rng=14)
     assert np.all(np.degrees(np.linalg.norm(many, axis=1)) <= 5.0 + 1e-9)
+
+
+def test_hold_bias_is_the_error_over_each_grasp_faded_in_and_out():
+    t = np.linspace(0.0, 10.0, 1001)
+    v = np.array([[0.1, 0.0, 0.0], [0.0, -0.05, 0.02]])
+    b = hold_bias(t, np.array([[2.0, 4.0], [7.0, 8.0]]), v, ramp_s=0.5)
+    np.testing.assert_allclose(b[(t >= 2.0) & (t <= 4.0)], np.tile(v[0], (201, 1)), atol=1e-12)
+    np.testing.assert_allclose(b[(t >= 7.0) & (t <= 8.0)], np.tile(v[1], (101, 1)), atol=1e-12)
+    assert np.all(b[(t <= 1.5) | ((t >= 4.5) & (t <= 6.5)) | (t >= 8.5)] == 0.0)
+    # halfway up the ramp: smoothstep(0.5) = 0.5
+    np.testing.assert_allclose(b[np.searchsorted(t, 1.75)], 0.5 * v[0], atol=1e-12)
+    assert np.max(np.abs(np.diff(b, axis=0))) < 0.1 * 0.01 / 0.5 * 1.5 + 1e-12  # smooth
+    with pytest.raises(GrasptraceError):
+        hold_bias(t, np.array([[2.0, 4.0]]), v)
+
+
+def _hand_touching_a_table():
+    from grasptrace.hand import HandModel, segments_from_glove
+
+    _, seg = segments_from_glove(np.zeros((1, 18)), np.eye(4)[None], HandModel())
+    palm = seg.palm[0]
+    n = np.cross(palm[2] - palm[0], palm[3] - palm[1])
+    n /= np.linalg.norm(n)
+    u = np.cross(n, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+    g = np.arange(-0.12, 0.12 + 1e-9, 0.004)
+    U, V = np.meshgrid(g, g, indexing="ij")
+    base = palm.mean(axis=0) - n * (seg.palm_half_thickness + 0.0005)
+    table = base + U.reshape(-1, 1) * u + V.reshape(-1, 1) * w
+    return seg, palm.mean(axis=0) + 0.03 * n, table, n
+
+
+def test_penetrating_rotvec_pushes_the_hand_into_the_object():
+    from grasptrace.proximity import segment_surface_distances
+
+    seg, pivot, table, n = _hand_touching_a_table()
+    angle = np.radians(7.0)
+    rv, depth = penetrating_rotvec(seg, pivot, table, angle, rng=5)
+    assert np.linalg.norm(rv) == pytest.approx(angle)
+    assert depth > 0.001
+    R = Rotation.from_rotvec(rv).as_matrix()
+    meas = seg.transformed(make_transform(R, pivot - R @ pivot))
+    assert -segment_surface_distances(meas, table)[0].min() == pytest.approx(depth, abs=1e-12)
+    # deterministic for a seed, and varied across seeds (axes drawn among the penetrating ones)
+    assert np.allclose(penetrating_rotvec(seg, pivot, table, angle, rng=5)[0], rv)
+    axes = np.array([penetrating_rotvec(seg, pivot, table, angle, rng=s)[0] for s in range(8)])
+    assert np.min(axes @ axes.T / angle**2) < 0.9
+    # nothing reaches an impossible depth: the deepest axis is returned
+    _, deepest = penetrating_rotvec(seg, pivot, table, angle, min_penetration=1.0, rng=5)
+    assert deepest >= depth - 1e-12  # the same 64 axes (same seed), the deepest of them
+    with pytest.raises(GrasptraceError):
+        penetrating_rotvec(seg, pivot, table, -1.0)

@@ -25,6 +25,7 @@ from grasptrace.taxonomy import (
     circle_fit_in_plane,
     circular_error,
     classify_grasp,
+    contact_spread,
     grasp_block,
     normal_eigenvalue_ratio,
     prismatic_error,
@@ -644,3 +645,101 @@ def test_grasp_block_has_the_task_json_fields():
     assert back["virtual_fingers"][0] == {"members": ["palm"], "cohesive_index": 1.0}
     assert isinstance(back["grasp_cohesive_index"], float)
     assert label.to_json()["decision_path"] == list(label.path)
+
+
+# --------------------------------------------------------------------------- ties, confidence
+
+
+def cap_top_grip(angles_deg, radius=0.02, gaps=None):
+    """Three fingertips resting on the top face of a disc (axis z), at the given angles around
+    its axis: every contact normal is +z, so the prismatic and the circular errors tie."""
+    caps = {}
+    top = 0.004
+    for k, (d, ang) in enumerate(zip(("thumb", "index", "middle"), angles_deg, strict=True)):
+        t = math.radians(ang)
+        p = (radius * math.cos(t), radius * math.sin(t), top)
+        gap = GAP if gaps is None else gaps[k]
+        name, v = tangent(f"{d}_dist", p, (0, 0, 1), direction=(-math.sin(t), math.cos(t), 0),
+                          gap=gap, length=0.01)  # fmt: skip
+        caps[name] = v
+    return hand(caps), disc_points(0.03, top)
+
+
+def test_tied_shape_errors_are_decided_by_the_contacts_spread():
+    # three normals on a cap's top face: prismatic and circular errors both exactly 1
+    seg, obj = cap_top_grip((0, 120, 240))
+    web = contact_web(seg, obj, 0.01)
+    vf = virtual_fingers(web)
+    prismatic, text, p_err, c_err = rule_prismatic_over_circular(web, vf)
+    assert p_err == pytest.approx(1.0, abs=1e-9) and c_err == pytest.approx(1.0, abs=1e-6)
+    assert prismatic  # without a tie margin, the tie goes to prismatic (<=)
+    label = classify_grasp(web, vf, seg, TaxonomyConfig())
+    assert label.id == "nonvolar.fingertip.circular.tripod"
+    # the contacts are the object's grid points nearest the tips: about 120° apart
+    assert any("within the tie margin 0.05" in s and ": circular" in s for s in label.path)
+    # thumb on one side, two fingers side by side on the other: prismatic by the spread
+    seg2, obj2 = cap_top_grip((0, 170, 190))
+    label2, _, _ = classify(seg2, obj2)
+    assert label2.id == "nonvolar.fingertip.prismatic.3"
+    assert any("within the tie margin 0.05" in s and ": prismatic" in s for s in label2.path)
+    # margin 0 keeps the first criterion alone
+    label0 = classify_grasp(web, vf, seg, TaxonomyConfig(shape_tie_margin=0.0))
+    assert label0.id == "nonvolar.fingertip.prismatic.3"
+
+
+def test_contact_spread_values():
+    fit = circle_fit_in_plane(np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]]))
+    circular, gap, split, margin = contact_spread(
+        np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]]), fit
+    )
+    assert circular and gap == pytest.approx(90.0) and split == pytest.approx(135.0)
+    assert margin == pytest.approx(1.0)
+    pts = np.array(
+        [[math.cos(math.radians(a)), math.sin(math.radians(a)), 0] for a in (0, 160, 200)]
+    )
+    circular, gap, split, margin = contact_spread(pts, circle_fit_in_plane(pts))
+    assert not circular and gap == pytest.approx(160.0) and split == pytest.approx(150.0)
+    assert margin == pytest.approx(10.0 / 30.0)
+
+
+def test_confidence_is_the_margin_to_the_nearest_threshold():
+    seg, obj = cap_top_grip((0, 120, 240))
+    label, web, vf = classify(seg, obj)
+    # the touching tips are 2 mm off with a 1 cm tolerance: (10 - 2) / 10; the spread decided
+    # the shape, with its own margin (gap against 150°, relative to 150° - 120°)
+    pos = np.array([c.position for c in web.contacts])
+    _, gap, _, spread_margin = contact_spread(pos, circle_fit_in_plane(pos))
+    assert 120.0 < gap < 150.0
+    assert label.confidence == pytest.approx(min(0.8, spread_margin), abs=1e-6)
+    if spread_margin < 0.8:
+        assert label.confidence_rule.startswith("fingertip shape by spread")
+    else:
+        assert "tolerance" in label.confidence_rule
+    # one fingertip 9 mm off: 1 mm from losing its contact
+    seg9, obj9 = cap_top_grip((0, 120, 240), gaps=(GAP, 0.009, GAP))
+    label9, _, _ = classify(seg9, obj9)
+    assert label9.id == label.id
+    assert label9.confidence == pytest.approx(0.1, abs=1e-6)
+    assert label9.confidence_rule.startswith("index_dist at 9.0 mm")
+    block = grasp_block(web, vf, label)
+    assert block["confidence"] == pytest.approx(label.confidence)
+    assert (
+        json.loads(json.dumps(block, allow_nan=False))["confidence_rule"] == label.confidence_rule
+    )
+
+
+def test_confidence_of_a_volar_grasp_counts_the_eigenvalue_ratio():
+    seg, obj = sphere_in_palm()
+    ratio = normal_eigenvalue_ratio(contact_web(seg, obj, 0.01))
+    cfg = TaxonomyConfig(cylindrical_eigenvalue_ratio=ratio / 1.05)
+    label, _, _ = classify(seg, obj, cfg)
+    assert label.id == "volar.spherical"
+    assert label.confidence == pytest.approx(0.05, rel=1e-6)
+    assert label.confidence_rule.startswith("volar shape")
+
+
+def test_shape_tie_margin_validation():
+    with pytest.raises(ConfigError):
+        TaxonomyConfig(shape_tie_margin=-0.1)
+    with pytest.raises(ConfigError):
+        TaxonomyConfig(shape_tie_margin=float("nan"))
