@@ -158,3 +158,17 @@ def test_config_validation():
         CorrectionConfig(n_refine=0)
     with pytest.raises(ConfigError):
         SearchConfig(reorient="nearest")
+
+
+def test_an_untouched_object_does_not_draw_the_hand():
+    # the hand hovers 5 mm over the table and the object did not move with it: no correction
+    seg, pivot, table, _, u = hand_on_plane(gap=0.005)
+    hover = rotate_about(seg, pivot, np.radians(3.0) * u)
+    assert -segment_surface_distances(hover, table)[0].min() < 0.0  # clear of the table
+    free = estimate_correction(hover, pivot, table, touched=False)
+    assert free.angle_deg == 0.0
+    drawn = estimate_correction(hover, pivot, table, touched=True)
+    assert drawn.angle_deg > 0.0
+    # the search passes its touched flag through
+    cfg = SearchConfig(reorient="estimate")
+    assert reorient(hover, pivot, table, cfg, touched=False).angle_deg == 0.0

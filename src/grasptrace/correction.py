@@ -268,6 +268,7 @@ def estimate_correction(
     *,
     config: CorrectionConfig = CorrectionConfig(),
     weights: np.ndarray | None = None,
+    touched: bool = True,
 ):
     """Estimate the tracker's orientation error at a grasp (see the module docstring).
 
@@ -282,6 +283,11 @@ def estimate_correction(
     config : CorrectionConfig
     weights : (16,) float, optional
         Per-segment contact weights ``a_s`` (default ``hand.SEGMENT_WEIGHTS``).
+    touched : bool
+        The object moved with the hand, so the hand touched it. False drops the contact term
+        [ours: a hand that did not move the object may have hovered over it, and drawing its
+        digits onto it made grasps of a hovering hand; only the penetration and the prior
+        then decide].
 
     Returns
     -------
@@ -298,6 +304,8 @@ def estimate_correction(
 
     geo = _Geometry(segments, pivot_W, object_points_W)
     w = np.asarray(hand.SEGMENT_WEIGHTS if weights is None else weights, dtype=float)
+    if not touched:
+        w = np.zeros(16)
     warnings: list[str] = []
     if not geo.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")

@@ -766,7 +766,7 @@ def reorient(
         # [ours] Estimate the tracker's error instead of searching (grasptrace.correction).
         return estimate_correction(
             segments, pivot_W, object_points_W, config=config.correction,
-            weights=config.weight_array,
+            weights=config.weight_array, touched=touched,
         )  # fmt: skip
     prob = _Problem(segments, pivot_W, object_points_W, config)
     d0, arg0, S, warnings, stop = _prologue(prob, touched)
