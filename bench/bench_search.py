@@ -143,20 +143,24 @@ def main():
           + ("n/a" if rss is None else f"{rss:.1f} MB"))  # fmt: skip
     est_cfg = dataclasses.replace(SearchConfig(), reorient="estimate")
     reorient(segs, pivot, P, est_cfg)  # warm-up
-    t_paper, t_est = [], []
+    t_paper, t_est, c_paper, c_est = [], [], [], []
     for _ in range(args.repeats):  # alternating, same process
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         paper = reorient(segs, pivot, P)
         t_paper.append(time.perf_counter() - t)
-        t = time.perf_counter()
+        c_paper.append(time.process_time() - c)
+        t, c = time.perf_counter(), time.process_time()
         est = reorient(segs, pivot, P, est_cfg)
         t_est.append(time.perf_counter() - t)
+        c_est.append(time.process_time() - c)
 
     def residual(R):
         return np.degrees(Rotation.from_matrix(R @ R_err).magnitude())
 
-    print(f"reorient='estimate': median {np.median(t_est) * 1000:.1f} ms wall over {len(t_est)}"
-          f" runs (the search alternately: {np.median(t_paper) * 1000:.1f} ms); correction"
+    print(f"reorient='estimate': median {np.median(t_est) * 1000:.1f} ms wall, CPU"
+          f" {np.median(c_est) * 1000:.1f} ms over {len(t_est)} runs (the search alternately:"
+          f" {np.median(t_paper) * 1000:.1f} ms wall, CPU {np.median(c_paper) * 1000:.1f} ms);"
+          f" correction"
           f" {est.angle_deg:.2f} deg, penetration {est.penetration_after * 1e3:.2f} mm; hand"
           f" orientation error 8.00 deg -> {residual(est.R):.2f} deg (search:"
           f" {residual(paper.R):.2f} deg)")  # fmt: skip
@@ -164,16 +168,21 @@ def main():
         files = sorted(glob.glob(os.path.join(args.captured, "*.pkl")))
         grasps = [e for f in files for e in pickle.loads(open(f, "rb").read())]
         per = {"paper": [], "estimate": []}
+        cpu_per = {"paper": [], "estimate": []}
         for e in grasps:
             for name in per:
                 cfg = dataclasses.replace(SearchConfig(), reorient=name)
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 reorient(e["seg"], e["pivot"], e["points"], cfg, e["touched"])
                 per[name].append(time.perf_counter() - t)
+                cpu_per[name].append(time.process_time() - c)
         for name, ts in per.items():
-            print(f"Pass 2 per grasp, '{name}', {len(ts)} captured grasps: median"
+            cs = cpu_per[name]
+            print(f"Pass 2 per grasp, '{name}', {len(ts)} captured grasps: wall median"
                   f" {np.median(ts) * 1000:.1f} ms, p90 {np.percentile(ts, 90) * 1000:.1f} ms,"
-                  f" max {np.max(ts) * 1000:.1f} ms")  # fmt: skip
+                  f" max {np.max(ts) * 1000:.1f} ms; CPU median {np.median(cs) * 1000:.1f} ms,"
+                  f" p90 {np.percentile(cs, 90) * 1000:.1f} ms,"
+                  f" max {np.max(cs) * 1000:.1f} ms")  # fmt: skip
     try:
         print(f"cpu affinity: {sorted(os.sched_getaffinity(0))}; load average: "
               f"{', '.join(f'{x:.2f}' for x in os.getloadavg())}")  # fmt: skip
