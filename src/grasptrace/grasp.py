@@ -19,7 +19,8 @@ from grasptrace.errors import ConfigError
 from grasptrace.fingers import FingersConfig, VirtualFingers, virtual_fingers
 from grasptrace.hand import HandSegments
 from grasptrace.proximity import segment_surface_distances
-from grasptrace.search import Reorientation, SearchConfig, reorient
+from grasptrace.reorientation import Reorientation
+from grasptrace.search import SearchConfig, reorient
 from grasptrace.surface import OrientedPoints
 from grasptrace.taxonomy import GraspLabel, TaxonomyConfig, classify_grasp
 from grasptrace.track import HandTrack

@@ -55,6 +55,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from grasptrace import hand
+from grasptrace.correction import CorrectionConfig, estimate_correction
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import (
     GeometryInputError,
@@ -64,11 +65,14 @@ from grasptrace.proximity import (
     _segment_sq,
     _tri_sq,
 )
+from grasptrace.reorientation import Reorientation
 from grasptrace.rotations import CandidateRotations, candidate_set
 from grasptrace.transforms import make_transform
 
 __all__ = ["SearchConfig", "Reorientation", "reorient", "reorient_brute_force"]
 
+#: Values of SearchConfig.reorient.
+REORIENT_METHODS = ("paper", "estimate")
 # Relative safety on ball radii so that rounding can never drop a point on the boundary.
 _BALL_SLACK = 1e-9
 # Absolute slack (m) on bound decisions: a bound decides only when it clears the threshold by
@@ -138,6 +142,13 @@ class SearchConfig:
     chunk_elements : int
         Bound on the point-segment distances evaluated in one numpy batch (memory only; the
         result does not depend on it).
+    reorient : str
+        The Pass-2 method: ``"paper"``, the spec's direct search over the 4,161 candidates
+        (this module), or ``"estimate"``, an estimate of the tracker's orientation error
+        (:mod:`grasptrace.correction`) [ours].
+    estimate_prior_deg, estimate_max_deg, estimate_contact_radius, estimate_penetration_scale
+        With ``reorient = "estimate"``: the fields of
+        :class:`grasptrace.correction.CorrectionConfig` of those names (without the prefix).
     """
 
     step_deg: float = 1.15
@@ -149,8 +160,17 @@ class SearchConfig:
     squeeze_margin: float = 0.0005
     weights: tuple[float, ...] | None = None
     chunk_elements: int = 1_000_000
+    reorient: str = "paper"
+    estimate_prior_deg: float = CorrectionConfig.prior_deg
+    estimate_max_deg: float = CorrectionConfig.max_deg
+    estimate_contact_radius: float = CorrectionConfig.contact_radius
+    estimate_penetration_scale: float = CorrectionConfig.penetration_scale
 
     def __post_init__(self) -> None:
+        if self.reorient not in REORIENT_METHODS:
+            raise ConfigError(
+                f"SearchConfig.reorient must be one of {REORIENT_METHODS}, found {self.reorient!r}"
+            )
         for name in ("step_deg", "max_deg"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -171,68 +191,22 @@ class SearchConfig:
             )
 
     @property
+    def correction(self) -> CorrectionConfig:
+        """The estimate's parameters (``reorient = "estimate"``)."""
+        return CorrectionConfig(
+            prior_deg=self.estimate_prior_deg,
+            max_deg=self.estimate_max_deg,
+            contact_radius=self.estimate_contact_radius,
+            penetration_scale=self.estimate_penetration_scale,
+            max_penetration=self.max_penetration,
+        )
+
+    @property
     def weight_array(self) -> np.ndarray:
         """(16,) float weights."""
         if self.weights is None:
             return np.asarray(hand.SEGMENT_WEIGHTS, dtype=float)
         return np.asarray(self.weights, dtype=float)
-
-
-@dataclass(frozen=True)
-class Reorientation:
-    """Result of the Pass-2 search.
-
-    Attributes
-    ----------
-    R : (3, 3) float
-        Chosen rotation (in W, about the pivot).
-    axis : (3,) float
-        Its unit axis in W; zeros for the identity.
-    angle_deg : float
-        Its angle, degrees.
-    T_W_correction : (4, 4) float
-        The rotation about the pivot: corrected points are ``T_W_correction @ p_W``.
-    cost_before, cost_after : float
-        Weighted distance sum (m) in the measured and the chosen pose.
-    penetration_before, penetration_after : float
-        Deepest object point inside any segment (m, >= 0) in the measured and the chosen pose.
-    feasible : bool
-        Whether the chosen pose satisfies the penetration bound.
-    n_feasible : int
-        Number of feasible candidates.
-    warnings : tuple of str
-    candidate_index : int
-        Index of the chosen candidate in :func:`grasptrace.rotations.candidate_set` order.
-    cost_segments : (16,) bool
-        Segments in the cost (surface distance <= cost_radius in the measured pose).
-    distance_before, distance_after : (16,) float
-        Each segment's least surface distance to the object (m) in the measured and the chosen
-        pose; +inf for an invalid segment.
-    n_evaluated : int
-        (candidate, segment) pairs whose least distance was evaluated exactly (the rest were
-        decided by bounds or certificates); the brute-force reference reports all valid pairs.
-    penetration_bound : float
-        The feasibility bound used, m: ``max_penetration``, or higher where no rotation up to
-        ``squeeze_angle_deg`` met it (see :class:`SearchConfig`).
-    """
-
-    R: np.ndarray
-    axis: np.ndarray
-    angle_deg: float
-    T_W_correction: np.ndarray
-    cost_before: float
-    cost_after: float
-    penetration_before: float
-    penetration_after: float
-    feasible: bool
-    n_feasible: int
-    warnings: tuple[str, ...]
-    candidate_index: int
-    cost_segments: np.ndarray
-    distance_before: np.ndarray
-    distance_after: np.ndarray
-    n_evaluated: int
-    penetration_bound: float = 0.001
 
 
 class _Problem:
@@ -732,6 +706,12 @@ def reorient(
         Invalid segments (missing keypoints) are left out of both the penetration test and the
         cost, with a warning.
     """
+    if config.reorient == "estimate":
+        # [ours] Estimate the tracker's error instead of searching (grasptrace.correction).
+        return estimate_correction(
+            segments, pivot_W, object_points_W, config=config.correction,
+            weights=config.weight_array, touched=touched,
+        )  # fmt: skip
     prob = _Problem(segments, pivot_W, object_points_W, config)
     d0, arg0, S, warnings, stop = _prologue(prob, touched)
     if stop:
