@@ -12,7 +12,7 @@ Times are wall clock (perf_counter) and CPU (process_time).
 Also times ``reorient = "estimate"`` (:mod:`grasptrace.correction`) on the same scene,
 alternating with the search in the same process, and prints how far each leaves the hand
 from its true orientation (the 8° perturbation). With ``--captured DIR`` (the grasp inputs
-``tools/tune_reorient.py`` caches: measured hand, pivot, localized object at real simulated
+``tools/tuning/tune_reorient.py`` caches: measured hand, pivot, localized object at real simulated
 grasps) both methods are timed on every grasp there (Pass 2 for one grasp, one run each).
 
 Run: .venv/bin/python bench/bench_search.py [--repeats N] [--captured DIR]
@@ -100,7 +100,7 @@ def _rss_peak_delta_mb():
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--captured", default=None, help="folder of tools/tune_reorient.py pickles")
+    ap.add_argument("--captured", default=None, help="folder of tools/tuning/tune_reorient.py pickles")
     args = ap.parse_args()
     segs, pivot, P, R_err = scene()
     reorient(segs, pivot, P)  # warm-up (imports, candidate cache)

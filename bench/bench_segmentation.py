@@ -8,7 +8,7 @@ variations: aperture peaks at 50-80 % of the reach, releases into the next reach
 openings, regrasps in place, turns on the table, handovers, grasps and releases without a stop,
 the hand resting on an object, 25-30 Hz keypoint input with dropouts, hand sizes and tempi),
 simulated once and cached in ``--work``. Evaluation seeds are 2400000+; tuning seeds 2500000+
-(tools/issue15_natural.py).
+(tools/tuning/issue15_natural.py).
 
 The recording comes from the synthetic task generator of tests/test_segmentation.py (minimum-jerk
 hand moves, fingertip aperture model, white sensor noise), not from grasptrace.simulate. Prints

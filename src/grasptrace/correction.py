@@ -54,7 +54,7 @@ class CorrectionConfig:
     """Parameters of the tracker-error estimate (all [ours]).
 
     Defaults tuned on the leaf suite of seeds 2800000+ (66 grasps, paper's tracker error 3-12°
-    with a penetrating axis, glove noise 1-3°; ``tools/tune_reorient.py``): prior 6°, radius
+    with a penetrating axis, glove noise 1-3°; ``tools/tuning/tune_reorient.py``): prior 6°, radius
     1 cm, tau 1 mm gave 80.3 % leaf; tau 2 mm 83.3 %; tau 2 mm with prior 5° and radius 7 mm
     84.8 % (the paper's search 83.3 %), the corrected hand closer to the truth in 86 % of the
     grasps (search 53 %). Priors 4-9°, radii 7-15 mm and tau 0.5-3 mm all gave 79-85 %.

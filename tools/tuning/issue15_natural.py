@@ -2,7 +2,7 @@
 segment them (tuning seeds 2500000+ only; the evaluation seeds 2400000+ belong to
 bench/bench_segmentation.py --natural and are never looked at here).
 
-Run: PYTHONPATH=src .venv/bin/python tools/issue15_natural.py --seeds 2500000-2500019 [-v]
+Run: PYTHONPATH=src .venv/bin/python tools/tuning/issue15_natural.py --seeds 2500000-2500019 [-v]
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import argparse
 import pathlib
 import sys
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench"))
 from bench_segmentation import natural_profiles, score_natural  # noqa: E402
 
 from grasptrace.segmentation import segment_arrays  # noqa: E402
@@ -20,7 +20,7 @@ from grasptrace.segmentation import segment_arrays  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="2500000-2500019")
-    ap.add_argument("--work", default="/tmp/issue15/tune")
+    ap.add_argument("--work", required=True, type=pathlib.Path, help="simulated recordings")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     lo, hi = (int(x) for x in a.seeds.split("-"))

@@ -1,6 +1,6 @@
 """Tuning scratch for robot grasps (issue 18): capture Pass-2 inputs once, re-run quickly.
 
-Run:  PYTHONPATH=src .venv/bin/python tools/robot_dev.py --work DIR --cache FILE.pkl
+Run:  PYTHONPATH=src .venv/bin/python tools/tuning/robot_dev.py --work DIR --cache FILE.pkl
 The first run analyzes every bundle in DIR and pickles the arguments robot_grasps received
 (with the truth needed to judge them); later runs re-make the robot grasps from the pickle
 with the current robot.py and print bench/bench_robot.py's summary. Tuning seeds only.
@@ -14,7 +14,7 @@ import pickle
 import sys
 import time
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench"))
 import bench_robot as B  # noqa: E402
 
 from grasptrace import robot  # noqa: E402

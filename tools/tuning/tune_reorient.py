@@ -7,7 +7,7 @@ the contact web, virtual fingers, taxonomy, the pipeline's 2 cm retry of unnamed
 for each variant and prints leaf and power/precision accuracy, and the orientation error
 against the truth before and after the correction. Tuning seeds only (2800000+ for issue 16).
 
-    PYTHONPATH=src .venv/bin/python tools/tune_reorient.py --root /tmp/issue16/tune \
+    PYTHONPATH=src .venv/bin/python tools/tuning/tune_reorient.py --root /tmp/issue16/tune \
         --variants "paper;estimate;estimate prior_deg=4"
 """
 
