@@ -110,31 +110,23 @@ class SearchConfig:
         [ours: the paper says "no interpenetration"].
     cost_radius : float
         Segments whose surface distance in the measured pose is at most this enter the cost, m
-        [ours: 1 cm, the paper's contact tolerance. analysis.md says 2 cm, but segments 1-2 cm
-        off are digits held clear of the object, and pulling them in made false contacts: on
-        simulated leaf grasps with 3-12° tracker bias, leaf accuracy 51 % at 2 cm vs 59 % at
-        1 cm (tuning seeds 1-5). The pipeline falls back to 2 cm where 1 cm leaves a held
-        object's grasp unnamed: ``GraspConfig.retry_unknown_radius``].
+        [ours: 1 cm, the paper's contact tolerance; analysis.md says 2 cm, but segments 1-2 cm
+        off are digits held clear of the object, and pulling them in makes false contacts. The
+        pipeline falls back to 2 cm where 1 cm leaves a held object's grasp unnamed:
+        ``GraspConfig.retry_unknown_radius``. Measurements: BENCHMARKS.md, "Pass-2 search
+        parameters"].
     widen_by_penetration : bool
         The cost radius grows by the measured pose's deepest penetration [ours: the tracker
-        error that pushed a finger that deep into the object may have moved the opposing
-        thumb as far from it: a thumb 12 mm off with the fingers 4 mm deep was left out of the
-        cost and ended beyond the tolerance, labelled `unknown`. Off by default: on two leaf
-        suites (131 grasps, seeds 500000+ and 700000+) it raised power/precision 96.9 -> 99.2 %
-        but lowered leaf accuracy 89.3 -> 85.5 % (the wider cost pulls in fingers held clear:
-        prismatic 3 -> 4, fingertip -> composite); the pipeline's retry at 2 cm for unnamed
-        grasps (``GraspConfig.retry_unknown_radius``) recovers those grasps without the loss].
+        error that pushed a finger that deep may have moved the opposing thumb as far away.
+        Off by default: it traded leaf accuracy for power/precision (BENCHMARKS.md)].
     squeeze_angle_deg : float
         When no candidate rotation up to this angle keeps every object point within
         ``max_penetration`` of the hand's surface, the bound is raised to the least
         penetration among them plus ``squeeze_margin``, degrees; 0 keeps the paper's fixed
         bound [ours: 12°, the largest tracker error expected. A glove that reads the fingers
         a few degrees too closed squeezes the object from both sides by 2-5 mm, which no
-        rotation undoes: with the fixed bound the search turned the hand 12-56° until
-        fingers slipped off the object. On three development sets of simulated leaf grasps
-        (3-12° tracker bias, 1-3° glove noise, 65-79 grasps each) leaf accuracy went
-        83.5 -> 83.5 %, 75.4 -> 81.5 % and 89.2 -> 89.2 %; a 5 mm cost radius with it
-        gained on two sets and lost 6 points on the third, so the radius stayed].
+        rotation undoes; with the fixed bound the search turned the hand far until fingers
+        slipped off the object (BENCHMARKS.md)].
     squeeze_margin : float
         See ``squeeze_angle_deg``, m.
     weights : tuple of 16 float, optional
@@ -562,12 +554,18 @@ def _pick(values: np.ndarray, mask: np.ndarray, angle: np.ndarray) -> int:
 
 
 def _identity_result(prob: _Problem, d0: np.ndarray, warnings: list[str]) -> Reorientation:
-    return _result(prob, 0, d0, d0, np.zeros(16, bool), 0.0, 0.0, True, 1, warnings, 1,
-                   prob.config.max_penetration)  # fmt: skip
+    return _result(
+        prob, 0, d_before=d0, d_after=d0, cost_segments=np.zeros(16, bool), cost_before=0.0,
+        cost_after=0.0, feasible=True, n_feasible=1, warnings=warnings, n_evaluated=1,
+        bound=prob.config.max_penetration,
+    )  # fmt: skip
 
 
-def _result(prob, j, d_before, d_after, S, cost_b, cost_a, feasible, n_feasible, warnings,
-            n_eval, bound) -> Reorientation:  # fmt: skip
+def _result(
+    prob, j, *, d_before, d_after, cost_segments, cost_before, cost_after, feasible, n_feasible,
+    warnings, n_evaluated, bound,
+) -> Reorientation:  # fmt: skip
+    """Candidate ``j`` of ``prob`` as a :class:`Reorientation` (distances (16,) in m)."""
     R = prob.cands.R[j].copy()
     T = make_transform(R, prob.pivot - R @ prob.pivot)
     return Reorientation(
@@ -575,18 +573,18 @@ def _result(prob, j, d_before, d_after, S, cost_b, cost_a, feasible, n_feasible,
         axis=prob.cands.axis[j].copy(),
         angle_deg=float(np.rad2deg(prob.cands.angle[j])),
         T_W_correction=T,
-        cost_before=float(cost_b),
-        cost_after=float(cost_a),
+        cost_before=float(cost_before),
+        cost_after=float(cost_after),
         penetration_before=float(_pen(d_before)),
         penetration_after=float(_pen(d_after)),
         feasible=bool(feasible),
         n_feasible=int(n_feasible),
         warnings=tuple(warnings),
         candidate_index=int(j),
-        cost_segments=S.copy(),
+        cost_segments=cost_segments.copy(),
         distance_before=d_before.copy(),
         distance_after=d_after.copy(),
-        n_evaluated=int(n_eval),
+        n_evaluated=int(n_evaluated),
         penetration_bound=float(bound),
     )
 
@@ -911,8 +909,11 @@ def _search(
         j = _pick(cost, feasible, angle)
         complete(np.array([j]), valid)
         n_eval = int(exact.sum())
-        return _result(prob, j, d0, dval[j], S, _cost(d0, S, prob.w), cost[j], True, n_feasible,
-                       warnings, n_eval, max_pen)  # fmt: skip
+        return _result(
+            prob, j, d_before=d0, d_after=dval[j], cost_segments=S,
+            cost_before=_cost(d0, S, prob.w), cost_after=cost[j], feasible=True,
+            n_feasible=n_feasible, warnings=warnings, n_evaluated=n_eval, bound=max_pen,
+        )  # fmt: skip
 
     # Nothing feasible: the least penetration. Where a certificate proved a candidate
     # infeasible only a lower bound is known; those that could still beat (or tie) the least
@@ -930,8 +931,11 @@ def _search(
     complete(np.array([j]), valid)
     n_eval = int(exact.sum())
     warnings.append(_infeasible_warning(config, float(pen[j])))
-    return _result(prob, j, d0, dval[j], S, _cost(d0, S, prob.w), _cost(dval[j], S, prob.w),
-                   False, 0, warnings, n_eval, max_pen)  # fmt: skip
+    return _result(
+        prob, j, d_before=d0, d_after=dval[j], cost_segments=S,
+        cost_before=_cost(d0, S, prob.w), cost_after=_cost(dval[j], S, prob.w), feasible=False,
+        n_feasible=0, warnings=warnings, n_evaluated=n_eval, bound=max_pen,
+    )  # fmt: skip
 
 
 def reorient_brute_force(
@@ -960,21 +964,15 @@ def reorient_brute_force(
     cost = _cost(dmin, S, prob.w)
     if feasible.any():
         j = _pick(cost, feasible, angle)
-        return _result(prob, j, d0, dmin[j], S, cost[0], cost[j], True, int(feasible.sum()),
-                       warnings, prob.N * int(prob.valid.sum()), bound)  # fmt: skip
+        return _result(
+            prob, j, d_before=d0, d_after=dmin[j], cost_segments=S, cost_before=cost[0],
+            cost_after=cost[j], feasible=True, n_feasible=int(feasible.sum()), warnings=warnings,
+            n_evaluated=prob.N * int(prob.valid.sum()), bound=bound,
+        )  # fmt: skip
     j = _pick(pen, np.ones(prob.N, bool), angle)
     warnings.append(_infeasible_warning(config, float(pen[j])))
     return _result(
-        prob,
-        j,
-        d0,
-        dmin[j],
-        S,
-        cost[0],
-        cost[j],
-        False,
-        0,
-        warnings,
-        prob.N * int(prob.valid.sum()),
-        bound,
-    )
+        prob, j, d_before=d0, d_after=dmin[j], cost_segments=S, cost_before=cost[0],
+        cost_after=cost[j], feasible=False, n_feasible=0, warnings=warnings,
+        n_evaluated=prob.N * int(prob.valid.sum()), bound=bound,
+    )  # fmt: skip
