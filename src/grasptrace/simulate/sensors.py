@@ -40,10 +40,10 @@ __all__ = [
     "POSITION_SCALE",
 ]
 
-# CyberGlove-like ADC: 8 bits; ~0.6 deg per count over 255 counts spans -38 deg .. +115 deg.
+# CyberGlove-like ADC: 8 bits (adc_bits); ~0.6 deg per count over 255 counts spans -38 deg
+# .. +115 deg.
 DEFAULT_GLOVE_GAIN_DEG = 0.6
 DEFAULT_GLOVE_OFFSET = 64.0
-ADC_MAX = 255
 # metres -> file units
 POSITION_SCALE = {u: 1.0 / LENGTH_UNITS[u] for u in RECORDING_LENGTH_UNITS}  # units per metre
 
