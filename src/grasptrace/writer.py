@@ -30,9 +30,9 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from grasptrace.errors import OutputError
+from grasptrace.errors import GrasptraceError, OutputError
 from grasptrace.hand import GLOVE18_COLUMNS, GLOVE22_COLUMNS, KEYPOINT_NAMES
-from grasptrace.transforms import pos_quat_wxyz_from_transform
+from grasptrace.transforms import check_transform, pos_quat_wxyz_from_transform
 from grasptrace.units import RECORDING_LENGTH_UNITS
 
 __all__ = [
@@ -101,38 +101,22 @@ def _no_inf(arr: np.ndarray, what: str) -> None:
         raise _fail(what, "finite values or NaN for missing", "infinite values")
 
 
-def _transform(value: Any, what: str) -> np.ndarray:
-    T = _array(value, what)
-    if T.shape != (4, 4):
-        raise _fail(what, "a 4x4 transform", f"shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise _fail(what, "a finite 4x4 transform", "non-finite entries")
-    R = T[:3, :3]
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if err > RIGID_TOLERANCE or np.linalg.det(R) < 0 or np.any(T[3] != (0, 0, 0, 1)):
-        raise _fail(
-            what,
-            f"a rigid transform (orthonormal rotation to {RIGID_TOLERANCE}, last row 0 0 0 1)",
-            f"orthonormality error {err:.3g}, det {np.linalg.det(R):.6g}, last row {T[3]}",
-        )
+def _rigid(value: Any, what: str, *, batch: bool) -> np.ndarray:
+    """Rigid transform(s) checked by the one check (transforms.check_transform), read-only."""
+    try:
+        T = check_transform(_array(value, what), name=what, batch=batch, atol=RIGID_TOLERANCE)
+    except GrasptraceError as exc:
+        raise OutputError(f"cannot write {exc}") from None
+    T.setflags(write=False)
     return T
+
+
+def _transform(value: Any, what: str) -> np.ndarray:
+    return _rigid(value, what, batch=False)
 
 
 def _transforms(value: Any, what: str) -> np.ndarray:
-    T = _array(value, what, ndim=3)
-    if T.shape[1:] != (4, 4):
-        raise _fail(what, "(k, 4, 4) transforms", f"shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise _fail(what, "finite transforms", "non-finite entries")
-    R = T[:, :3, :3]
-    err = np.max(np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)), axis=(1, 2))
-    bad = (err > RIGID_TOLERANCE) | (np.linalg.det(R) < 0)
-    if np.any(bad):
-        k = int(np.argmax(bad))
-        raise _fail(
-            what, "rigid transforms", f"transform {k} has orthonormality error {err[k]:.3g}"
-        )
-    return T
+    return _rigid(_array(value, what, ndim=3), what, batch=True)
 
 
 def _choice(value: Any, options: Sequence[str], what: str) -> str:

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from grasptrace.errors import ImportFormatError
+from grasptrace.errors import GrasptraceError, ImportFormatError
 from grasptrace.hand import (
     CAPSULE_KEYPOINTS,
     HAND_BREADTH_DEFAULT,
@@ -57,7 +57,7 @@ from grasptrace.importers._common import (
     write_bundle,
 )
 from grasptrace.io import read_mesh
-from grasptrace.transforms import apply_transform, make_transform
+from grasptrace.transforms import apply_transform, check_transform, make_transform
 from grasptrace.units import LENGTH_UNITS, RECORDING_LENGTH_UNITS
 
 __all__ = [
@@ -377,20 +377,10 @@ def _map_err(label: str, key: str, message: str) -> ImportFormatError:
 
 def _rigid(value: Any, label: str, key: str) -> np.ndarray:
     try:
-        T = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise _map_err(label, key, "expected a 4x4 array of numbers") from None
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise _map_err(label, key, f"expected a finite 4x4 transform, found shape {T.shape}")
+        T = check_transform(value, name=key, atol=_RIGID_TOL)
+    except GrasptraceError as exc:
+        raise _map_err(label, key, str(exc).removeprefix(f"{key}: ")) from None
     R = T[:3, :3]
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-    if err > _RIGID_TOL or np.linalg.det(R) < 0 or np.any(np.abs(T[3] - (0, 0, 0, 1)) > 0):
-        raise _map_err(
-            label,
-            key,
-            f"expected a rigid transform (orthonormal to {_RIGID_TOL}, last row 0 0 0 1), "
-            f"found orthonormality error {err:.3g}, det {np.linalg.det(R):.4g}",
-        )
     U, _, Vt = np.linalg.svd(R)  # snap the rounded rotation onto SO(3)
     return make_transform(U @ Vt, T[:3, 3])
 
