@@ -100,7 +100,9 @@ def _rss_peak_delta_mb():
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--captured", default=None, help="folder of tools/tuning/tune_reorient.py pickles")
+    ap.add_argument(
+        "--captured", default=None, help="folder of tools/tuning/tune_reorient.py pickles"
+    )
     args = ap.parse_args()
     segs, pivot, P, R_err = scene()
     reorient(segs, pivot, P)  # warm-up (imports, candidate cache)
