@@ -506,7 +506,7 @@ def pillow_profiles(tmp_path_factory):
     import os
 
     if not os.path.exists(PILLOW_TSV):
-        pytest.skip("/work/shared/data is absent")
+        pytest.skip(f"{PILLOW_TSV} is absent")
     from grasptrace.cli import main
     from grasptrace.io import load_recording
     from grasptrace.track import hand_track

@@ -42,7 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from grasptrace import hand
 from grasptrace.errors import ConfigError
-from grasptrace.proximity import GeometryInputError, _segment_arrays
+from grasptrace.proximity import one_frame_inputs
 from grasptrace.reorientation import Reorientation
 from grasptrace.transforms import make_transform
 
@@ -176,19 +176,9 @@ class _Geometry:
     """The hand relative to the pivot and the object points each segment can reach."""
 
     def __init__(self, segments, pivot_W, object_points_W) -> None:
-        a, b, radius, palm, valid = _segment_arrays(segments)
-        if a.shape[0] != 1:
-            raise GeometryInputError(
-                f"estimate_correction takes one frame of segments, found n = {a.shape[0]}"
-            )
-        pivot = np.asarray(pivot_W, dtype=float)
-        if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
-            raise GeometryInputError(f"pivot_W must be a finite (3,) point, found {pivot!r}")
-        X = np.asarray(object_points_W, dtype=float)
-        if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] == 0 or not np.all(np.isfinite(X)):
-            raise GeometryInputError(
-                f"object_points_W must be finite with shape (m, 3), m >= 1, found {X.shape}"
-            )
+        a, b, radius, palm, valid, pivot, X = one_frame_inputs(
+            segments, pivot_W, object_points_W, who="estimate_correction"
+        )
         self.pivot = pivot
         self.X = X - pivot
         self.valid = valid[0]

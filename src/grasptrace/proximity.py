@@ -246,6 +246,45 @@ def palm_surface_distances(
     return np.where(ok[..., None], d, np.inf)
 
 
+def one_frame_inputs(segments, pivot_W, object_points_W, *, who: str) -> tuple[np.ndarray, ...]:
+    """The checked inputs of a Pass-2 re-orientation of one frame.
+
+    Parameters
+    ----------
+    segments : HandSegments
+        One frame (n == 1), m.
+    pivot_W : (3,) float
+        m.
+    object_points_W : (m, 3) float
+        m, at least one, finite.
+    who : str
+        The function the errors name.
+
+    Returns
+    -------
+    a, b, radius, palm, valid, pivot, X
+        As :func:`_segment_arrays` gives them, the pivot (3,) and the points (m, 3).
+
+    Raises
+    ------
+    GeometryInputError
+    """
+    a, b, radius, palm, valid = _segment_arrays(segments)
+    if a.shape[0] != 1:
+        raise GeometryInputError(f"{who} takes one frame of segments, found n = {a.shape[0]}")
+    pivot = np.asarray(pivot_W, dtype=float)
+    if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
+        raise GeometryInputError(f"pivot_W must be a finite (3,) point, found {pivot!r}")
+    X = np.asarray(object_points_W, dtype=float)
+    if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] == 0:
+        raise GeometryInputError(
+            f"object_points_W must have shape (m, 3) with m >= 1, found {X.shape}"
+        )
+    if not np.all(np.isfinite(X)):
+        raise GeometryInputError("object_points_W must be finite, found NaN or inf")
+    return a, b, radius, palm, valid, pivot, X
+
+
 def _segment_arrays(segments) -> tuple[np.ndarray, ...]:
     """Checked arrays of a HandSegments: a, b (n, 15, 3), radius (15,), palm (n, 4, 3), valid.
 

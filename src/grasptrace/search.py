@@ -58,12 +58,11 @@ from grasptrace import hand
 from grasptrace.correction import CorrectionConfig, estimate_correction
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import (
-    GeometryInputError,
     _inv_or_zero,
     _palm_tris,
-    _segment_arrays,
     _segment_sq,
     _tri_sq,
+    one_frame_inputs,
 )
 from grasptrace.reorientation import Reorientation
 from grasptrace.rotations import CandidateRotations, candidate_set
@@ -205,21 +204,9 @@ class _Problem:
     """Object points and the rotated hand geometry of every candidate (relative to the pivot)."""
 
     def __init__(self, segments, pivot_W, object_points_W, config: SearchConfig) -> None:
-        a, b, radius, palm, valid = _segment_arrays(segments)
-        if a.shape[0] != 1:
-            raise GeometryInputError(
-                f"reorient takes one frame of segments, found n = {a.shape[0]}"
-            )
-        pivot = np.asarray(pivot_W, dtype=float)
-        if pivot.shape != (3,) or not np.all(np.isfinite(pivot)):
-            raise GeometryInputError(f"pivot_W must be a finite (3,) point, found {pivot!r}")
-        X = np.asarray(object_points_W, dtype=float)
-        if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] == 0:
-            raise GeometryInputError(
-                f"object_points_W must have shape (m, 3) with m >= 1, found {X.shape}"
-            )
-        if not np.all(np.isfinite(X)):
-            raise GeometryInputError("object_points_W must be finite, found NaN or inf")
+        a, b, radius, palm, valid, pivot, X = one_frame_inputs(
+            segments, pivot_W, object_points_W, who="reorient"
+        )
         self.config = config
         self.pivot = pivot
         self.X = X - pivot
