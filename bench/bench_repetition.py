@@ -28,15 +28,14 @@ Seeds: 2000000+ were used for tuning; 2100000+ are the evaluation seeds (issue 1
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import pathlib
-import signal
 import statistics
 import sys
 import time
 
 import numpy as np
+from bench_accuracy import time_limit  # one SIGALRM time limit for the benchmarks
 
 from grasptrace.config import Config
 from grasptrace.io import load_recording
@@ -68,20 +67,6 @@ IMAGES = {"image_width": 160, "image_height": 120}
 
 
 SIM_TIMEOUT_S = 120  # a seed whose grasp the simulator cannot build in this time is skipped
-
-
-@contextlib.contextmanager
-def time_limit(seconds: float):
-    def handler(signum, frame):
-        raise TimeoutError(f"took longer than {seconds} s")
-
-    old = signal.signal(signal.SIGALRM, handler)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 def plan(seed: int, n_screw: int, n_other: int) -> list[tuple[str, str, int, dict]]:

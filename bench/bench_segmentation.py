@@ -64,6 +64,28 @@ def natural_profiles(seeds, work: Path, *, verbose: bool = False) -> list[dict]:
     return suite_profiles([("natural", s) for s in seeds], work, verbose=verbose)
 
 
+def save_profiles(bundle: Path, cache: Path, **extra) -> None:
+    """The motion profiles of a recording bundle and its truth, saved as ``cache`` (.npz)."""
+    import json
+
+    from grasptrace.io import load_recording
+    from grasptrace.track import hand_track
+
+    rec = load_recording(bundle)
+    track = hand_track(rec)
+    origin = track.origin_W if track.global_motion else None
+    p = compute_profiles(track.t, track.tips_W, origin)
+    np.savez(
+        cache,
+        t=p.t,
+        area=p.area,
+        speed=np.zeros(0) if p.speed is None else p.speed,
+        finger_motion=p.finger_motion,
+        truth=json.dumps(rec.truth),
+        **extra,
+    )
+
+
 def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
     """Profiles and truth of simulated ``(scenario, seed)`` recordings, cached under ``work``
     (80 x 60 range images: the hand streams are drawn before the images, so they are those of
@@ -75,9 +97,7 @@ def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
     for scenario, seed in items:
         cache = work / f"{scenario}-{seed}.npz"
         if not cache.exists():
-            from grasptrace.io import load_recording
             from grasptrace.simulate import SimulationError, simulate
-            from grasptrace.track import hand_track
 
             t0 = time.perf_counter()
             bundle = work / f"{scenario}-{seed}"
@@ -88,19 +108,7 @@ def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
                 np.savez(cache, skipped=str(exc))
                 continue
             t_sim = time.perf_counter() - t0
-            rec = load_recording(bundle)
-            track = hand_track(rec)
-            origin = track.origin_W if track.global_motion else None
-            p = compute_profiles(track.t, track.tips_W, origin)
-            np.savez(
-                cache,
-                t=p.t,
-                area=p.area,
-                speed=np.zeros(0) if p.speed is None else p.speed,
-                finger_motion=p.finger_motion,
-                truth=json.dumps(rec.truth),
-                t_sim=t_sim,
-            )
+            save_profiles(bundle, cache, t_sim=t_sim)
             if verbose:
                 print(f"simulated {seed} in {t_sim:.1f} s", flush=True)
         d = np.load(cache)

@@ -29,11 +29,11 @@ import time
 
 import numpy as np
 
-from grasptrace.io import load_recording
-from grasptrace.profiles import compute_profiles
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench"))
+from bench_segmentation import save_profiles  # noqa: E402
+
 from grasptrace.repetition import detect_repetition
 from grasptrace.segmentation import segment_arrays
-from grasptrace.track import hand_track
 
 # ../shared beside the repository root
 PILLOW = (pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "qualisys-hand-pillow"
@@ -59,18 +59,7 @@ def profiles_of(path: pathlib.Path) -> dict:
     """Motion profiles of a bundle (cached in ``_profiles.npz`` beside it) and its truth."""
     cache = path / "_profiles.npz"
     if not cache.exists():
-        rec = load_recording(path)
-        track = hand_track(rec)
-        origin = track.origin_W if track.global_motion else None
-        p = compute_profiles(track.t, track.tips_W, origin)
-        np.savez(
-            cache,
-            t=p.t,
-            area=p.area,
-            speed=np.zeros(0) if p.speed is None else p.speed,
-            finger_motion=p.finger_motion,
-            truth=json.dumps(rec.truth),
-        )
+        save_profiles(path, cache)
     d = np.load(cache)
     return {
         "t": d["t"],
