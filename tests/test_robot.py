@@ -124,6 +124,12 @@ def test_epsilon_of_hand_computed_hulls():
     assert epsilon_from_wrenches(cube) == pytest.approx(1.0)
     # a shifted hull not containing the origin: 0
     assert epsilon_from_wrenches(cube + 2.0) == 0.0
+    # the origin on a facet (to rounding): not inside, exactly 0 (a wrench along the facet's
+    # outward normal cannot be resisted), also when rounding puts it a hair inside
+    shift = np.zeros(6)
+    shift[0] = 1.0
+    for tiny in (0.0, 1e-13, -1e-13):
+        assert epsilon_from_wrenches(cube + shift + tiny * np.eye(6)[0]) == 0.0
 
 
 def test_epsilon_of_a_symmetric_two_point_grasp_is_zero_by_hand():

@@ -155,6 +155,10 @@ def _box_layout(spec: GripperSpec, opening) -> tuple[np.ndarray, np.ndarray, tup
     return np.stack(centres, axis=-2), half, labels
 
 
+#: Distances of the origin to the wrench hull's facets below this are rounding, not a margin
+#: (the wrenches are of order 1; Qhull works to about 1e-15 of that).
+_HULL_TOL = 1e-9
+
 _CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
 
 
@@ -303,8 +307,9 @@ def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
     -------
     float
         The least distance of the origin to a facet of the convex hull when the origin lies
-        strictly inside it; 0 when it does not, or when the hull is flat (the wrenches span
-        less than 6 dimensions: some wrench cannot be resisted).
+        strictly inside it (by more than rounding, 1e-9); 0 when it does not, or when the
+        hull is flat (the wrenches span less than 6 dimensions: some wrench cannot be
+        resisted).
     """
     w = np.asarray(wrenches, dtype=float)
     if w.shape[0] < 7 or np.linalg.matrix_rank(w, tol=1e-9) < 6:
@@ -314,8 +319,10 @@ def epsilon_from_wrenches(wrenches: np.ndarray) -> float:
     except QhullError:
         return 0.0
     # equations: unit outward normal · x + offset <= 0 inside; origin distance = -offset.
-    dist = -hull.equations[:, -1]
-    return float(max(dist.min(), 0.0))
+    dist = float((-hull.equations[:, -1]).min())
+    # An origin on the hull's boundary to rounding (a facet through it) is not inside: a
+    # wrench along that facet's normal cannot be resisted.
+    return dist if dist > _HULL_TOL else 0.0
 
 
 def ferrari_canny_epsilon(points, normals, centre, radius: float, *, friction: float,
@@ -367,6 +374,10 @@ class RobotConfig:
     max_quality_trials : int
         Passing candidates of a three-finger grasp tried for force closure (each needs a
         6-D convex hull), in order of least change [ours].
+    clearance : float
+        Every box is planned grown by this on all sides, m [ours: the object's localization
+        error: the pads stand this far off the localized surface before they close, and the
+        palm and the pads' sides keep this far from it]. The face gaps include it.
     chunk : int
         Candidates evaluated together; the search stops after the first chunk holding a
         force-closure grasp (speed only, same answer).
@@ -386,11 +397,12 @@ class RobotConfig:
     axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
     max_axis_tilt_deg: float = 60.0
     max_quality_trials: int = 3
+    clearance: float = 0.0
     chunk: int = 12
 
     def __post_init__(self) -> None:
         for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
-                     "patch_band"):  # fmt: skip
+                     "patch_band", "clearance"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"RobotConfig.{name}: expected a finite value >= 0, found {v!r}")
@@ -672,11 +684,21 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure.
 
     Candidates (closing-axis tilt, rotation about it, back-off) are taken in order of least
-    change, in chunks, so that the search stops at the first chunk holding a passing, force
-    closure candidate.
+    change. The pads' closing, the opening, the face gaps and the table are evaluated for all
+    candidates at once on the points of the pads' columns (nothing else can stop a pad); the
+    penetration test (exact point-to-box distances over every point in reach) runs only for
+    the candidates that pass those, in chunks, and the search stops at the first chunk that
+    holds a passing, force closure candidate.
+
+    Every box is planned grown by ``config.clearance`` on all sides [ours: the object's
+    localization error]: the grown pads close until they meet the localized object, so the
+    real pad faces stand ``clearance`` off it (the opening is the object's width plus twice
+    the clearance, and each face gap includes it), and no localized object point may lie
+    more than ``max_penetration`` inside a grown pad or the grown palm.
     """
     P_all = np.asarray(model.points, dtype=float)
     N_all = np.asarray(model.normals, dtype=float)
+    clr = config.clearance
     th = np.radians(np.asarray(config.rotations_deg, dtype=float))
     bo = np.asarray(config.backoffs, dtype=float)
     AX, TH, BO = (a.ravel() for a in np.meshgrid(np.arange(len(frame.tilts_deg)), th, bo,
@@ -691,15 +713,15 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     origin_all = frame.origin_O - BO[:, None] * R_all[:, :, 2]  # back off along -z
     # Only points the gripper can reach matter (its boxes lie within this of the origin).
     reach = float(np.linalg.norm([max(spec.max_opening / 2 + 0.008, spec.palm_size[1] / 2),
-                                  spec.palm_size[0] / 2, -spec.palm_z[0]]))  # fmt: skip
+                                  spec.palm_size[0] / 2, -spec.palm_z[0]])) + clr  # fmt: skip
     near = np.linalg.norm(P_all - frame.origin_O, axis=1) <= reach + max(config.backoffs)
     P, N = P_all[near], N_all[near]
     if P.shape[0] == 0:
         return RobotGraspFailure(spec.name, "no object point within the gripper's reach of the"
                                  " contacts", frame.warnings)  # fmt: skip
     side = np.array([p.side for p in spec.pads])
-    hx = np.array([p.size[0] / 2 for p in spec.pads])
-    hz = np.array([p.size[2] / 2 for p in spec.pads])
+    hx = np.array([p.size[0] / 2 for p in spec.pads]) + clr  # the grown pads' footprints
+    hz = np.array([p.size[2] / 2 for p in spec.pads]) + clr
     px = np.array([p.x for p in spec.pads])
     plus_pads, minus_pads = side > 0, side < 0
     # [ours] Each side's pads start a margin beyond the end of the object's material going
@@ -710,116 +732,117 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     col_x = float(np.max(np.abs(px) + hx))
     col_z = float(hz.max() + max(config.backoffs))
     ends = np.empty((len(frame.tilts_deg), 2))
+    in_column = np.zeros(P.shape[0], dtype=bool)
+    col_r = math.hypot(col_x, float(hz.max())) + max(config.backoffs)
     for a in range(len(frame.tilts_deg)):  # at most len(axis_tilts) closing axes
         loc = (P - frame.origin_O) @ frame.R_O_G0s[a]
         col = (np.abs(loc[:, 0]) <= col_x) & (np.abs(loc[:, 2]) <= col_z)
         ends[a, 0] = _run_end(loc[col, 1], y_c[a, 0], config.material_gap, +1)
         far = y_c[a, 0] if np.isnan(y_c[a, 1]) else y_c[a, 1]
         ends[a, 1] = _run_end(loc[col, 1], far, config.material_gap, -1)
+        # A point in some candidate's pad footprint lies within col_r of the closing axis
+        # (rotation about it keeps that distance; a back-off adds at most its length).
+        in_column |= np.hypot(loc[:, 0], loc[:, 2]) <= col_r
     lo, hi = P_all.min(axis=0), P_all.max(axis=0)
     centre = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(P_all - centre, axis=1).max())
-    stats = {"closable": 0, "fits": 0, "w_min": np.inf, "pen_min": np.inf, "clear_max": -np.inf,
-             "gap_min": np.inf, "ok_pen": 0, "ok_table": 0, "ok_gap": 0}  # fmt: skip
+
+    # Phase 1, every candidate at once on the column points: closing, opening, gaps, table.
+    Pc, Nc = P[in_column], N[in_column]
+    local = (Pc[None] - origin_all[:, None, :]) @ R_all  # (C, mc, 3) in each candidate's G
+    foot = (np.abs(local[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
+        np.abs(local[:, None, :, 2]) <= hz[None, :, None]
+    )  # (C, k, mc)
+    y = local[:, None, :, 1]
+    start = np.where(side[None, :] > 0, ends[AX, 0, None] + config.start_margin,
+                     ends[AX, 1, None] - config.start_margin)  # fmt: skip
+    inner = foot & (side[None, :, None] * (y - start[..., None]) <= 0.0)
+    extreme = np.where(side[None, :] > 0, np.where(inner, y, -np.inf).max(axis=2),
+                       np.where(inner, y, np.inf).min(axis=2))  # fmt: skip
+    has = inner.any(axis=2)  # (C, k)
+    y_plus = np.where(has[:, plus_pads], extreme[:, plus_pads], -np.inf).max(axis=1)
+    y_minus = np.where(has[:, minus_pads], extreme[:, minus_pads], np.inf).min(axis=1)
+    closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
+    w = np.where(closable, y_plus - y_minus, np.nan)  # the object's width between the pads
+    shift = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
+    fits = closable & (w + 2 * clr <= spec.max_opening)
+    stats = {"closable": int(closable.sum()), "fits": int(fits.sum()),
+             "w_min": float(np.nanmin(w)) if closable.any() else np.inf}  # fmt: skip
+    if not fits.any():
+        return _failure(spec, frame, config, table_plane, stats)
+    # Face gaps: each real pad face (clearance beyond its grown face, y_plus or y_minus) to
+    # its nearest footprint point.
+    face = np.where(closable[:, None], np.where(side[None, :] > 0, y_plus[:, None],
+                                                y_minus[:, None]), 0.0)  # fmt: skip
+    gaps = np.where(has & closable[:, None], np.abs(face - np.where(has, extreme, face)),
+                    np.inf)  # fmt: skip
+    origin_all = origin_all + shift[:, None] * R_all[:, :, 1]
+    idx = np.flatnonzero(fits)
+    centres_G, half, _ = _box_layout(spec, w[idx] + 2 * clr)  # (f, k+1, 3) real boxes
+    if table_plane is not None:
+        corners_G = centres_G[:, :, None, :] + _CORNER_SIGNS[None, None] * half[None, :, None]
+        R_W_G = T_W_O[:3, :3] @ R_all[idx]
+        o_W = apply_transform(T_W_O, origin_all[idx])
+        corners_W = np.einsum("cij,cknj->ckni", R_W_G, corners_G) + o_W[:, None, None, :]
+        table_clear = np.full(AX.size, -np.inf)
+        table_clear[idx] = table_plane.heights(corners_W).min(axis=(1, 2))
+    else:
+        table_clear = np.full(AX.size, np.inf)
+    worst_gap = np.where(fits, gaps.max(axis=1) + clr, np.inf)
+    ok_table = fits & (table_clear >= 0.0)
+    ok_gap = fits & (worst_gap <= config.max_face_gap)
+    stats.update(clear_max=float(table_clear[idx].max()), gap_min=float(worst_gap[idx].min()),
+                 ok_table=int(ok_table.sum()), ok_gap=int(ok_gap.sum()), checked=0, ok_pen=0,
+                 pen_min=np.inf)  # fmt: skip
+    cand = np.flatnonzero(ok_table & ok_gap)  # least change first
+    slot = np.full(AX.size, -1)
+    slot[idx] = np.arange(idx.size)
+
+    # Phase 2, in chunks of the candidates left: penetration into the grown boxes.
+    half_grown = half + clr
     fallback = None
     trials_left = config.max_quality_trials
-    chunk = config.chunk
-    for c_lo in range(0, AX.size, chunk):
-        cs = np.arange(c_lo, min(AX.size, c_lo + chunk))
-        R, origin = R_all[cs], origin_all[cs]
-        local = np.einsum("cji,cmj->cmi", R, P[None] - origin[:, None, :])  # (c, m, 3) in G
-        foot = (np.abs(local[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
-            np.abs(local[:, None, :, 2]) <= hz[None, :, None]
-        )  # (c, k, m)
-        y = local[:, None, :, 1]
-        start = np.where(side[None, :] > 0, ends[AX[cs], 0, None] + config.start_margin,
-                         ends[AX[cs], 1, None] - config.start_margin)  # fmt: skip
-        inner = foot & (side[None, :, None] * (y - start[..., None]) <= 0.0)
-        extreme = np.where(side[None, :] > 0, np.where(inner, y, -np.inf).max(axis=2),
-                           np.where(inner, y, np.inf).min(axis=2))  # fmt: skip
-        has = inner.any(axis=2)  # (c, k)
-        y_plus = np.where(has[:, plus_pads], extreme[:, plus_pads], -np.inf).max(axis=1)
-        y_minus = np.where(has[:, minus_pads], extreme[:, minus_pads], np.inf).min(axis=1)
-        closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
-        w = np.where(closable, y_plus - y_minus, np.nan)
-        shift = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
-        fits = closable & (w <= spec.max_opening)
-        stats["closable"] += int(closable.sum())
-        stats["fits"] += int(fits.sum())
-        if closable.any():
-            stats["w_min"] = min(stats["w_min"], float(np.nanmin(w)))
-        if not fits.any():
-            continue
-        # Face gaps: each pad's face (y_plus or y_minus) to its nearest footprint point.
-        face = np.where(closable[:, None], np.where(side[None, :] > 0, y_plus[:, None],
-                                                    y_minus[:, None]), 0.0)  # fmt: skip
-        gaps = np.where(has & closable[:, None], np.abs(face - np.where(has, extreme, face)),
-                        np.inf)  # fmt: skip
-        origin = origin + shift[:, None] * R[:, :, 1]
-        idx = np.flatnonzero(fits)
-        centres_G, half, _ = _box_layout(spec, w[idx])  # (f, k+1, 3) in the shifted G
-        lg = local[idx] - np.stack([np.zeros(idx.size), shift[idx], np.zeros(idx.size)],
-                                   axis=-1)[:, None, :]  # fmt: skip
-        # Penetration: exact point-to-box distances, in G (the boxes are G-aligned), of the
-        # points inside some box (a cheap test first: the others cannot penetrate).
-        # First the box around all of them (three comparisons per point), then each box.
-        lo_b = (centres_G - half[None]).min(axis=1)  # (f, 3)
-        hi_b = (centres_G + half[None]).max(axis=1)
-        near_b = np.all((lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :]), axis=-1)
-        fi, mi = np.nonzero(near_b)
-        sub = lg[fi, mi]  # (n, 3)
-        inside = np.all(np.abs(sub[:, None, :] - centres_G[fi]) <= half[None], axis=-1).any(1)
-        ci, q = fi[inside], sub[inside]
-        pen = np.zeros(idx.size)
-        if ci.size:
-            d = box_surface_distances(q[:, None, None, :], np.eye(3), centres_G[ci],
-                                      np.broadcast_to(half, centres_G[ci].shape))  # fmt: skip
-            np.maximum.at(pen, ci, np.maximum(-d.min(axis=(1, 2)), 0.0))
-        if table_plane is not None:
-            corners_G = centres_G[:, :, None, :] + _CORNER_SIGNS[None, None] * half[None, :, None]
-            R_W_G = T_W_O[:3, :3] @ R[idx]
-            o_W = apply_transform(T_W_O, origin[idx])
-            corners_W = np.einsum("cij,cknj->ckni", R_W_G, corners_G) + o_W[:, None, None, :]
-            clearance = table_plane.heights(corners_W).min(axis=(1, 2))
-        else:
-            clearance = np.full(idx.size, np.inf)
-        worst_gap = gaps[idx].max(axis=1)
-        ok_pen = pen <= config.max_penetration
-        ok_table = clearance >= 0.0
-        ok_gap = worst_gap <= config.max_face_gap
-        ok = ok_pen & ok_table & ok_gap
+    for c_lo in range(0, cand.size, config.chunk):
+        cs = cand[c_lo : c_lo + config.chunk]
+        lg = (P[None] - origin_all[cs][:, None, :]) @ R_all[cs]  # (f, m, 3) in shifted G
+        cg = centres_G[slot[cs]]  # (f, k+1, 3)
+        # Only points inside the box around all grown boxes can penetrate one of them.
+        lo_b = (cg - half_grown[None]).min(axis=1)
+        hi_b = (cg + half_grown[None]).max(axis=1)
+        near_b = np.all((lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :]), axis=-1).any(0)
+        pen = np.zeros(cs.size)
+        if near_b.any():
+            d = box_surface_distances(lg[:, None, near_b, :], np.eye(3), cg,
+                                      np.broadcast_to(half_grown, cg.shape))  # fmt: skip
+            pen = np.maximum(-d.min(axis=(1, 2)), 0.0)
+        ok = pen <= config.max_penetration
+        stats["checked"] += cs.size
+        stats["ok_pen"] += int(ok.sum())
         stats["pen_min"] = min(stats["pen_min"], float(pen.min()))
-        stats["clear_max"] = max(stats["clear_max"], float(clearance.max()))
-        stats["gap_min"] = min(stats["gap_min"], float(worst_gap.min()))
-        stats["ok_pen"] += int(ok_pen.sum())
-        stats["ok_table"] += int(ok_table.sum())
-        stats["ok_gap"] += int(ok_gap.sum())
         if not ok.any():
             continue
-        good = idx[ok]  # passing candidates of the chunk, least change first
-        lgood = lg[ok]
-        # Contact patches: footprint points within each pad's gap plus the band of its face.
+        good = cs[ok]  # passing candidates of the chunk, least change first
+        # Contact patches: footprint points within each grown pad's gap plus the band of its
+        # face (the object points the pad will press on when it closes the clearance).
+        lgood = local[good] - np.stack([np.zeros(good.size), shift[good],
+                                        np.zeros(good.size)], axis=-1)[:, None, :]  # fmt: skip
         depth = side[None, :, None] * lgood[:, None, :, 1] - 0.5 * w[good][:, None, None]
         sel = inner[good] & (depth >= -(gaps[good][..., None] + config.patch_band))
-        selw = sel.astype(float)  # (g, k, m)
+        selw = sel.astype(float)  # (g, k, mc)
         cen_G = (selw @ lgood) / np.maximum(sel.sum(axis=2), 1)[..., None]  # (g, k, 3)
         # normals summed in O (one matrix product), then turned into each candidate's G
-        nsum = np.einsum("gji,gkj->gki", R[good], selw @ N)
+        nsum = np.einsum("gji,gkj->gki", R_all[good], selw @ Nc)
         nlen = np.linalg.norm(nsum, axis=-1, keepdims=True)
         toward = -side[None, :, None] * np.array([0.0, 1.0, 0.0])
         nrm_G = np.where(nlen > 1e-9, nsum / np.where(nlen > 1e-9, nlen, 1.0), toward)
 
-        def result(j, closure, eps, good=good, idx=idx, ok=ok, R=R, origin=origin, w=w,
-                   shift=shift, gaps=gaps, cs=cs, cen_G=cen_G, nrm_G=nrm_G, pen=pen,
-                   clearance=clearance):  # fmt: skip
+        def result(j, closure, eps, good=good, cen_G=cen_G, nrm_G=nrm_G):
             c = int(good[j])
-            jj = int(np.flatnonzero(ok)[j])
-            g = int(cs[c])
-            return _grasp_result(spec, frame, R[c], origin[c], float(w[c]), cen_G[j], nrm_G[j],
-                                 closure, eps, float(TH[g]), float(frame.tilts_deg[AX[g]]),
-                                 float(shift[c]), float(BO[g]), float(pen[jj]),
-                                 None if table_plane is None else float(clearance[jj]),
-                                 gaps[c], config)  # fmt: skip
+            return _grasp_result(spec, frame, P, R_all[c], origin_all[c], float(w[c] + 2 * clr),
+                                 cen_G[j], nrm_G[j], closure, eps, float(TH[c]),
+                                 float(frame.tilts_deg[AX[c]]), float(shift[c]), float(BO[c]),
+                                 None if table_plane is None else float(table_clear[c]),
+                                 gaps[c] + clr, config)  # fmt: skip
 
         if len(spec.pads) == 2:
             # [ours] The first passing candidate that is antipodal (a lab wants a grasp that
@@ -829,7 +852,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
             if anti.any():
                 j = int(np.flatnonzero(anti)[0])
                 c = int(good[j])
-                Rg, og = R[c], origin[c]
+                Rg, og = R_all[c], origin_all[c]
                 patch = []
                 for k in range(2):
                     # Each patch as the two ends of its longer extent on the face (at least
@@ -851,7 +874,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         # Three or more pads: point contacts at the patches' centroids; ε decides.
         for j in range(min(trials_left, good.size)):
             c = int(good[j])
-            Rg, og = R[c], origin[c]
+            Rg, og = R_all[c], origin_all[c]
             eps = ferrari_canny_epsilon(cen_G[j] @ Rg.T + og, nrm_G[j] @ Rg.T, centre, radius,
                                         friction=config.friction,
                                         edges=config.cone_edges)  # fmt: skip
@@ -864,6 +887,11 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
             break
     if fallback is not None:
         return fallback
+    return _failure(spec, frame, config, table_plane, stats)
+
+
+def _failure(spec, frame, config, table_plane, stats) -> RobotGraspFailure:
+    """Why no candidate of the search passed, from its counts."""
     if not stats["closable"]:
         return RobotGraspFailure(spec.name, "the object does not lie between the pads on both"
                                  " sides at any adjusted pose", frame.warnings)  # fmt: skip
@@ -871,32 +899,41 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         return RobotGraspFailure(
             spec.name,
             f"the object is {stats['w_min'] * 1000:.0f} mm wide along the closing axis at the"
-            f" contacts; the gripper opens {spec.max_opening * 1000:.0f} mm at most",
+            f" contacts; the gripper opens {spec.max_opening * 1000:.0f} mm at most"
+            f" (with {config.clearance * 1000:.1f} mm clearance on each side)",
             frame.warnings,
         )
-    parts = [f"least penetration {stats['pen_min'] * 1000:.1f} mm (at most"
-             f" {config.max_penetration * 1000:.0f} mm)"]  # fmt: skip
+    parts = []
     if table_plane is not None:
         parts.append(f"highest table clearance {stats['clear_max'] * 1000:.1f} mm")
     parts.append(f"least largest face gap {stats['gap_min'] * 1000:.1f} mm"
                  f" (at most {config.max_face_gap * 1000:.0f} mm)")  # fmt: skip
+    if stats["checked"]:
+        parts.append(f"least penetration {stats['pen_min'] * 1000:.1f} mm (at most"
+                     f" {config.max_penetration * 1000:.0f} mm)")  # fmt: skip
     reason = (
         f"no adjustment within ±{max(abs(v) for v in config.rotations_deg):.0f}° about and"
         f" {max(config.backoffs) * 1000:.0f} mm back from the mapped pose passes: "
         + ", ".join(parts)
-        + f"; {stats['ok_pen']} of {stats['fits']} candidates pass the penetration check,"
-        f" {stats['ok_table']} the table, {stats['ok_gap']} the face gaps"
+        + f"; of {stats['fits']} candidates that fit, {stats['ok_table']} clear the table,"
+        f" {stats['ok_gap']} have every pad face within"
+        f" {config.max_face_gap * 1000:.0f} mm, and {stats['ok_pen']} of the {stats['checked']}"
+        " doing both pass the penetration check"
     )
     return RobotGraspFailure(spec.name, reason, frame.warnings)
 
 
-def _grasp_result(spec, frame, Rg, og, wg, cen_G, nrm_G, closure, eps, theta, tilt, shift,
-                  backoff, pen, clearance, gaps, config) -> RobotGrasp:  # fmt: skip
+def _grasp_result(spec, frame, P, Rg, og, wg, cen_G, nrm_G, closure, eps, theta, tilt, shift,
+                  backoff, table_clear, gaps, config) -> RobotGrasp:  # fmt: skip
     T_O_G = np.eye(4)
     T_O_G[:3, :3], T_O_G[:3, 3] = Rg, og
     warn = list(frame.warnings)
     if not closure:
         warn.append(f"{spec.name}: not force closure at friction {config.friction:g}")
+    # The penetration reported is into the real (not grown) boxes.
+    centres, half, _ = _box_layout(spec, wg)
+    d = box_surface_distances((P - og) @ Rg, np.eye(3), centres, half)
+    pen = float(max(-d.min(), 0.0))
     return RobotGrasp(
         gripper=spec.name,
         T_object_gripper=T_O_G,
@@ -915,7 +952,7 @@ def _grasp_result(spec, frame, Rg, og, wg, cen_G, nrm_G, closure, eps, theta, ti
             "backoff_m": backoff,
         },  # fmt: skip
         penetration_m=pen,
-        table_clearance_m=clearance,
+        table_clearance_m=table_clear,
         face_gaps_m=np.asarray(gaps, dtype=float).copy(),
         warnings=tuple(warn),
     )

@@ -48,6 +48,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--work", required=True)
     ap.add_argument("--cache", required=True)
+    ap.add_argument("--rows", action="store_true", help="print every moved subtask's outcome")
     args = ap.parse_args()
     cache = pathlib.Path(args.cache)
     if not cache.exists():
@@ -78,6 +79,18 @@ def main() -> int:
         res["times"] = times
         results.append(res)
     print("\n".join(B.summarize(results)))
+    if args.rows:
+        for res in results:
+            for r in res["rows"]:
+                if not r["moved"]:
+                    continue
+                for name, e in r["grippers"].items():
+                    axis = e.get("axis_error_deg", float("nan"))
+                    what = (f"pen {1000 * e['penetration_true_m']:.1f} mm fc {e['force_closure']}"
+                            f" eps {e['epsilon']:.3f} axis {axis:.1f}"
+                            if e["made"] else f"FAIL {e['reason'][:140]}")  # fmt: skip
+                    true = "true made" if e["true_made"] else f"true FAIL {e['true_reason'][:60]}"
+                    print(f"{r['recording'][6:]:52s} {name[:5]} {what} | {true}")
     return 0
 
 
