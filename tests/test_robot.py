@@ -191,14 +191,17 @@ def test_pinch_on_a_box_maps_to_a_force_closure_grasp_across_it(gripper):
     (g,) = robot_grasps("nonvolar.fingertip.prismatic.2", web, vf, box_model(), T, TABLE,
                         grippers=(gripper,), approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
     assert g.made, g
-    assert g.opening_m == pytest.approx(0.05, abs=1e-9)
+    # the box's 50 mm plus the clearance on each side (the pads stand off it before closing)
+    clr = RobotConfig().clearance
+    assert clr == 0.001
+    assert g.opening_m == pytest.approx(0.05 + 2 * clr, abs=1e-9)
     # the closing axis is the box's y (the line thumb -> index), +y toward the thumb
     np.testing.assert_allclose(g.closing_axis_object, [0, -1, 0], atol=1e-9)
     np.testing.assert_allclose(g.approach_object, [0, 0, -1], atol=1e-9)
     assert g.force_closure and g.epsilon > 0
-    assert g.penetration_m <= 0.001 + 1e-12
+    assert g.penetration_m == 0.0
     assert g.table_clearance_m >= 0
-    assert np.all(g.face_gaps_m <= 0.003)
+    assert np.all(g.face_gaps_m <= 0.003) and np.all(g.face_gaps_m >= clr - 1e-12)
     assert g.from_virtual_fingers == (("thumb",), ("index",))
     # the pad contacts lie on the two faces (the pair's pads of the three-finger gripper
     # overhang the box's edges, whose samples lie up to 1 mm, the patch band, inside)
@@ -212,35 +215,58 @@ def test_pinch_on_a_box_maps_to_a_force_closure_grasp_across_it(gripper):
     assert doc["made"] and doc["gripper"] == gripper
 
 
-def test_boxes_of_the_grasp_do_not_penetrate_and_pads_touch_the_faces():
+def test_boxes_of_the_grasp_do_not_penetrate_and_pads_stand_off_the_faces_by_the_clearance():
     T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
     web, vf = pinch_on_box(T)
     (g,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
                         approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
     corners, labels = gripper_boxes(g)
     assert corners.shape == (3, 8, 3) and labels == ("pad_0", "pad_1", "palm")
-    # the pads' inner faces lie on the box's faces y = +-0.025
+    # the pads' inner faces stand the clearance off the box's faces y = +-0.025
     for k in range(2):
         ys = corners[k, :, 1]
         inner = ys[np.argmin(np.abs(ys))]
-        assert abs(inner) == pytest.approx(0.025, abs=1e-9)
+        assert abs(inner) == pytest.approx(0.025 + RobotConfig().clearance, abs=1e-9)
         np.testing.assert_allclose(np.ptp(corners[k], axis=0), [0.022, 0.008, 0.038], atol=1e-9)
-    # palm: 80 x 130 x 60 mm, 19 mm behind the pads' centres, above the box (approach down)
+    np.testing.assert_allclose(g.face_gaps_m, RobotConfig().clearance, atol=1e-9)
+    # with no clearance they lie on the faces
+    (g0,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                         approach_W=np.array([0.0, 0.0, -1.0]),
+                         config=RobotConfig(clearance=0.0))  # fmt: skip
+    assert g0.opening_m == pytest.approx(0.05, abs=1e-9)
+    np.testing.assert_allclose(g0.face_gaps_m, 0.0, atol=1e-9)
+    # palm: 80 x 130 x 60 mm, 19 mm behind the pads' centres, above the box (approach down).
+    # The pinch is 20 mm below the box's top (z = 0.03 in O): the palm's face at 19 mm would
+    # come within 1 mm of it, so the gripper backs off 4 mm (the least tried) to keep the 1 mm
+    # clearance; without clearance the 1 mm penetration allowed lets it stay.
     np.testing.assert_allclose(np.sort(np.ptp(corners[2], axis=0)), [0.06, 0.08, 0.13], atol=1e-9)
-    assert corners[2, :, 2].min() == pytest.approx(0.01 + 0.019, abs=1e-9)
+    assert g.adjustment["backoff_m"] == pytest.approx(0.004)
+    assert corners[2, :, 2].min() == pytest.approx(0.01 + 0.019 + 0.004, abs=1e-9)
+    assert g0.adjustment["backoff_m"] == 0.0
 
 
 def test_a_palm_that_would_hit_the_object_is_backed_off():
-    # a tall box pinched 5 mm below its top: the palm, 19 mm behind the pads' centres, hits
-    # the top unless the gripper backs off along the approach
+    # a tall box pinched 30 mm below its top: the palm, 19 mm behind the pads' centres, hits
+    # the top unless the gripper backs off along the approach: by 11 mm plus the 1 mm
+    # clearance, less the 1 mm penetration allowed, so 12 mm is the least back-off tried
     size = (0.04, 0.05, 0.10)
     T = make_transform(np.eye(3), [0.0, 0.0, 0.05])
-    web, vf = pinch_on_box(T, z=0.045 - 0.030)
+    web, vf = pinch_on_box(T, z=0.020)
     (g,) = robot_grasps("x", web, vf, box_model(size), T, TABLE, grippers=("parallel_jaw",),
                         approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
     assert g.made
-    assert g.penetration_m <= 0.001 + 1e-12
-    assert g.adjustment["backoff_m"] > 0
+    assert g.penetration_m == 0.0
+    assert g.adjustment["backoff_m"] == pytest.approx(0.012)
+    # a palm with 5 mm clearance would need 16 mm: passes; with 10 mm, no back-off tried
+    # suffices, and the reason says the penetration check failed
+    (g5,) = robot_grasps("x", web, vf, box_model(size), T, TABLE, grippers=("parallel_jaw",),
+                         approach_W=np.array([0.0, 0.0, -1.0]),
+                         config=RobotConfig(clearance=0.005, max_face_gap=0.006))  # fmt: skip
+    assert g5.made and g5.adjustment["backoff_m"] == pytest.approx(0.016)
+    (f,) = robot_grasps("x", web, vf, box_model(size), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]),
+                        config=RobotConfig(clearance=0.010, max_face_gap=0.011))  # fmt: skip
+    assert not f.made and "0 of the" in f.reason and "pass the penetration check" in f.reason
 
 
 def test_too_wide_and_no_contact_are_reported_with_a_reason_never_invented():
@@ -250,7 +276,7 @@ def test_too_wide_and_no_contact_are_reported_with_a_reason_never_invented():
     pj, tf = robot_grasps("x", web, vf, box_model(size), T, TABLE,
                           approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
     assert not pj.made and "opens 85 mm at most" in pj.reason and "120 mm" in pj.reason
-    assert tf.made and tf.opening_m == pytest.approx(0.12, abs=1e-9)
+    assert tf.made and tf.opening_m == pytest.approx(0.12 + 2 * RobotConfig().clearance, abs=1e-9)
     empty = web_of()
     (f,) = robot_grasps("none", empty, VirtualFingers((), None, False), box_model(), T, TABLE,
                         grippers=("parallel_jaw",))  # fmt: skip
@@ -386,7 +412,7 @@ def test_a_hook_under_a_handle_is_squeezed_across_the_handle_with_a_pad_in_the_g
     assert g.made, g
     assert g.from_virtual_fingers == (("index", "middle", "ring"), ())
     np.testing.assert_allclose(np.abs(g.closing_axis_object), [0, 0, 1], atol=1e-9)
-    assert g.opening_m == pytest.approx(0.02, abs=1e-9)
+    assert g.opening_m == pytest.approx(0.02 + 2 * RobotConfig().clearance, abs=1e-9)
     corners, _ = gripper_boxes(g)
     lower = corners[np.argmin(corners[:2, :, 2].mean(axis=1))]
     assert lower[:, 2].min() > 0.05  # in the gap, above the body

@@ -375,9 +375,12 @@ class RobotConfig:
         Passing candidates of a three-finger grasp tried for force closure (each needs a
         6-D convex hull), in order of least change [ours].
     clearance : float
-        Every box is planned grown by this on all sides, m [ours: the object's localization
-        error: the pads stand this far off the localized surface before they close, and the
-        palm and the pads' sides keep this far from it]. The face gaps include it.
+        Every box is planned grown by this on all sides, m [ours: 1 mm, the object's
+        localization error along the closing axis: pads planned touching the localized
+        surface entered the true object by 0.1-1.0 mm on the tuning suite (two poses a
+        symmetry off aside)]. The pads stand this far off the localized surface before they
+        close, the palm and the pads' sides keep this far from it; the face gaps include it,
+        and the opening is the object's width plus twice this.
     chunk : int
         Candidates evaluated together; the search stops after the first chunk holding a
         force-closure grasp (speed only, same answer).
@@ -397,7 +400,7 @@ class RobotConfig:
     axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
     max_axis_tilt_deg: float = 60.0
     max_quality_trials: int = 3
-    clearance: float = 0.0
+    clearance: float = 0.001
     chunk: int = 12
 
     def __post_init__(self) -> None:

@@ -49,7 +49,10 @@ def main() -> int:
     ap.add_argument("--work", required=True)
     ap.add_argument("--cache", required=True)
     ap.add_argument("--rows", action="store_true", help="print every moved subtask's outcome")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a RobotConfig field (a float) for this run")  # fmt: skip
     args = ap.parse_args()
+    overrides = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
     cache = pathlib.Path(args.cache)
     if not cache.exists():
         cache.write_bytes(pickle.dumps(capture(pathlib.Path(args.work))))
@@ -60,7 +63,7 @@ def main() -> int:
         times, made = [], []
         for a, k in item["calls"]:
             t0, w0 = time.process_time(), time.perf_counter()
-            made.append(robot.robot_grasps(*a, **{**k, "config": robot.RobotConfig()}))
+            made.append(robot.robot_grasps(*a, **{**k, "config": robot.RobotConfig(**overrides)}))
             times.append((time.process_time() - t0, time.perf_counter() - w0))
         it = iter(made)
         subtasks = []
