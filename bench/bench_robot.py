@@ -153,10 +153,10 @@ def summarize(results: list[dict]) -> list[str]:
     moved = [r for r in rows if r["moved"]]
     lines = [f"{len(results)} recordings, {len(rows)} subtasks, {len(moved)} whose object the"
              " hand moved", ""]  # fmt: skip
-    lines.append("| gripper | made | pen. > 1 mm (true object) | below table (true) |"
-                 " force closure | ε median | axis ≤ 20° | axis error median / p90 |"
-                 " true hand made |")  # fmt: skip
-    lines.append("|---|---|---|---|---|---|---|---|---|")
+    lines.append("| gripper | made | pen. > 1 mm (true object) | pen. > 0.05 mm / median / max |"
+                 " below table (true) | force closure | ε median | axis ≤ 20° |"
+                 " axis error median / p90 | true hand made |")  # fmt: skip
+    lines.append("|---|---|---|---|---|---|---|---|---|---|")
     reasons: dict[str, collections.Counter] = {}
     per_leaf: dict[str, dict[str, list]] = collections.defaultdict(
         lambda: collections.defaultdict(list)
@@ -165,6 +165,8 @@ def summarize(results: list[dict]) -> list[str]:
         es = [r["grippers"][name] for r in moved]
         made = [e for e in es if e["made"]]
         pen = [e for e in made if e["penetration_true_m"] > 0.001]
+        pens = [1000 * e["penetration_true_m"] for e in made]
+        pen_any = sum(p > 0.05 for p in pens)  # beyond the surface samples' rounding
         low = [e for e in made if e["lowest_true_m"] < 0.0]
         fc = [e for e in made if e["force_closure"]]
         axes = [e["axis_error_deg"] for e in made if "axis_error_deg" in e]
@@ -175,7 +177,9 @@ def summarize(results: list[dict]) -> list[str]:
         m = max(len(made), 1)
         lines.append(
             f"| {name} | {len(made)}/{len(es)} ({100 * len(made) / n:.1f} %) |"
-            f" {len(pen)} | {len(low)} | {len(fc)}/{len(made)} ({100 * len(fc) / m:.1f} %) |"
+            f" {len(pen)} | {pen_any} / {statistics.median(pens) if pens else float('nan'):.1f} /"
+            f" {max(pens) if pens else float('nan'):.1f} mm |"
+            f" {len(low)} | {len(fc)}/{len(made)} ({100 * len(fc) / m:.1f} %) |"
             f" {statistics.median(eps) if eps else float('nan'):.3f} |"
             f" {len(within)}/{len(axes)} ({100 * len(within) / max(len(axes), 1):.1f} %) |"
             f" {statistics.median(axes) if axes else float('nan'):.1f}° /"
