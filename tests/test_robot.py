@@ -417,29 +417,3 @@ def test_a_hook_under_a_handle_is_squeezed_across_the_handle_with_a_pad_in_the_g
     lower = corners[np.argmin(corners[:2, :, 2].mean(axis=1))]
     assert lower[:, 2].min() > 0.05  # in the gap, above the body
     assert g.force_closure
-
-
-def test_a_lateral_pinch_offset_along_a_standing_plate_is_squeezed_across_its_thickness():
-    # A 3-mm plate stands on the table; the thumb presses one face and the index's side the
-    # other 40 mm further along it, so the contacts' line lies 86 degrees off the faces'
-    # normal. The opposition is across the plate: the closing axis tilts all the way to the
-    # normals' axis, and the opening is the thickness plus the clearance on each side.
-    plate = oriented_points_from_mesh(trimesh.creation.box((0.06, 0.003, 0.05)))
-    T = make_transform(np.eye(3), [0.0, 0.0, 0.025])
-    web = web_of(contact("thumb_dist", [-0.02, 0.0015, 0.035], [0, 1, 0]),
-                 contact("index_mid", [0.02, -0.0015, 0.035], [0, -1, 0]))  # fmt: skip
-    vf = fingers_of((("thumb",), [0, -1, 0]), (("index",), [0, 1, 0]))
-    (g,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, plate, T, TABLE,
-                        grippers=("parallel_jaw",), approach_W=np.array([0, 0, -1.0]))  # fmt: skip
-    assert g.made, g
-    np.testing.assert_allclose(np.abs(g.closing_axis_object), [0, 1, 0], atol=1e-9)
-    assert g.adjustment["axis_tilt_deg"] == pytest.approx(math.degrees(math.atan2(0.04, 0.003)))
-    assert g.opening_m == pytest.approx(0.003 + 2 * RobotConfig().clearance, abs=1e-9)
-    assert g.force_closure and g.penetration_m == 0.0
-    # capped at 60 degrees the tilt is not tried and the gripper closes along the contacts'
-    # line, across the plate's 60-mm width
-    (g60,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, plate, T, TABLE,
-                          grippers=("parallel_jaw",), approach_W=np.array([0, 0, -1.0]),
-                          config=RobotConfig(max_axis_tilt_deg=60.0))  # fmt: skip
-    assert g60.made and g60.adjustment["axis_tilt_deg"] == 0.0
-    assert g60.opening_m > 0.05

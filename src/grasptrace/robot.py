@@ -370,12 +370,7 @@ class RobotConfig:
         that the closing axis may be tilted [ours: a gripper's flat pads hold best along the
         normals, the person's soft fingertips may sit off them].
     max_axis_tilt_deg : float
-        No tilt when the two axes differ by more than this, degrees [ours: 90, i.e. whenever
-        the normals' axis points the contacts' way at all. In side opposition (a lateral
-        pinch) the thumb's pad and the index's side press the two faces at points offset
-        along them, so the line between the contacts can lie almost along the faces while
-        the opposition is across them; was 60, which squeezed a standing key across its
-        width instead of its thickness on the tuning suite].
+        No tilt when the two axes differ by more than this, degrees [ours].
     max_quality_trials : int
         Passing candidates of a three-finger grasp tried for force closure (each needs a
         6-D convex hull), in order of least change [ours].
@@ -403,7 +398,7 @@ class RobotConfig:
     start_margin: float = 0.01
     material_gap: float = 0.01
     axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
-    max_axis_tilt_deg: float = 90.0
+    max_axis_tilt_deg: float = 60.0
     max_quality_trials: int = 3
     clearance: float = 0.001
     chunk: int = 12
