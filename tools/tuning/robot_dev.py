@@ -48,7 +48,11 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--work", required=True)
     ap.add_argument("--cache", required=True)
+    ap.add_argument("--rows", action="store_true", help="print every moved subtask's outcome")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a RobotConfig field (a float) for this run")  # fmt: skip
     args = ap.parse_args()
+    overrides = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
     cache = pathlib.Path(args.cache)
     if not cache.exists():
         cache.write_bytes(pickle.dumps(capture(pathlib.Path(args.work))))
@@ -59,7 +63,7 @@ def main() -> int:
         times, made = [], []
         for a, k in item["calls"]:
             t0, w0 = time.process_time(), time.perf_counter()
-            made.append(robot.robot_grasps(*a, **{**k, "config": robot.RobotConfig()}))
+            made.append(robot.robot_grasps(*a, **{**k, "config": robot.RobotConfig(**overrides)}))
             times.append((time.process_time() - t0, time.perf_counter() - w0))
         it = iter(made)
         subtasks = []
@@ -78,6 +82,18 @@ def main() -> int:
         res["times"] = times
         results.append(res)
     print("\n".join(B.summarize(results)))
+    if args.rows:
+        for res in results:
+            for r in res["rows"]:
+                if not r["moved"]:
+                    continue
+                for name, e in r["grippers"].items():
+                    axis = e.get("axis_error_deg", float("nan"))
+                    what = (f"pen {1000 * e['penetration_true_m']:.1f} mm fc {e['force_closure']}"
+                            f" eps {e['epsilon']:.3f} axis {axis:.1f}"
+                            if e["made"] else f"FAIL {e['reason'][:140]}")  # fmt: skip
+                    true = "true made" if e["true_made"] else f"true FAIL {e['true_reason'][:60]}"
+                    print(f"{r['recording'][6:]:52s} {name[:5]} {what} | {true}")
     return 0
 
 
