@@ -340,3 +340,50 @@ def test_natural_scenario_draws_peoples_variations(tmp_path):
     R0 = np.array(turned[0]["T_world_object_before"])[:3, :3]
     R1 = np.array(turned[0]["T_world_object_after"])[:3, :3]
     assert np.degrees(np.arccos(np.clip((np.trace(R0.T @ R1) - 1) / 2, -1, 1))) > 25
+
+
+def _true_hand(path):
+    """Fine-clock true hand positions (t (n,), p (n, 3)) and glove angles (n, 18), degrees."""
+    hand = np.genfromtxt(path / "truth" / "hand.csv", delimiter=",", skip_header=1)
+    glove = np.genfromtxt(path / "truth" / "glove.csv", delimiter=",", skip_header=1)
+    return hand[:, 0], hand[:, 1:4], glove[:, 1:19]
+
+
+def test_natural_slide_off_lets_go_with_the_grip_unchanged(tmp_path):
+    # Tuning seed 2500014 (issue 15): one subtask ends by the hand sliding up off a cylinder.
+    path = simulate("natural", tmp_path / "n", seed=2500014, image_width=80, image_height=60)
+    truth = json.loads((path / "truth.json").read_text())
+    assert "slide-off" in truth["description"]
+    t, p, glove = _true_hand(path)
+    slid = []
+    for s in truth["subtasks"]:
+        k0 = int(np.searchsorted(t, s["release_time"]))
+        k1 = int(np.searchsorted(t, s["release_time"] + 0.5))
+        rise = p[k0:k1, 2].max() - p[k0, 2]
+        turn = np.abs(glove[k0:k1] - glove[k0]).max()  # tremor and a 0-5 % loosening only
+        if rise > 0.1:
+            slid.append((s, turn))
+    assert len(slid) == 1
+    s, turn = slid[0]
+    assert s["grasp"].startswith("volar.cylindrical") and turn < 5.0
+    # the cylinder stays where it was set down: upright, at its after pose
+    T_after = np.array(s["T_world_object_after"])
+    assert abs(T_after[2, 3]) < 1e-6 and np.allclose(T_after[:3, 2], [0, 0, 1], atol=1e-6)
+
+
+def test_natural_handovers_on_the_move_do_not_stop_the_hand(tmp_path):
+    # Tuning seeds 2500006 (the first object taken from the other hand in passing) and
+    # 2500026 (the last one given to it in passing): the true hand never stops there.
+    for seed, first in ((2500006, True), (2500026, False)):
+        path = simulate("natural", tmp_path / f"n{seed}", seed=seed, image_width=80,
+                        image_height=60)  # fmt: skip
+        truth = json.loads((path / "truth.json").read_text())
+        assert ("handover in on the move" if first else "handover out on the move") in truth[
+            "description"
+        ]
+        t, p, _ = _true_hand(path)
+        v = np.linalg.norm(np.gradient(p, t, axis=0), axis=1)
+        s = truth["subtasks"][0 if first else -1]
+        at = s["grasp_time"] if first else s["release_time"]
+        near = (t > at - 0.1) & (t < at + 0.1)
+        assert v[near].min() > 0.04  # m/s: passing, not stopped

@@ -186,18 +186,35 @@ class Choreographer:
         lift_m: float = 0.0,
         carry_mode: str = "rigid",
         still: bool = False,
+        v0: np.ndarray | None = None,
+        v1: np.ndarray | None = None,
     ) -> None:
         """Move the hand to ``T_target`` by minimum jerk, optionally lifting over obstacles.
 
         With ``lift_m`` > 0 the hand rises first, travels, and comes down vertically (a
         transport). ``carry`` names an object that follows the hand (``carry_mode`` "rigid",
         or "translate": it follows the hand's displacement only, as a pushed object).
+        ``v0`` / ``v1`` (3,) m/s: the hand's velocity at the start / end instead of rest (a
+        movement that flows through a grasp or a release without stopping); the path is then
+        the quintic Hermite curve with those end velocities and zero end accelerations (the
+        minimum-jerk profile when both are zero); not with ``lift_m``.
         """
         T_target = np.asarray(T_target, float)
         p0, p1 = self._p[-1][-1], T_target[:3, 3]
         t = self._times(duration)
         s = min_jerk((t - self.time) / duration)
-        if lift_m > 0:
+        if v0 is not None or v1 is not None:
+            if lift_m > 0:
+                raise SimulationError("move: end velocities and a lift cannot be combined")
+            tau = np.clip((t - self.time) / duration, 0.0, 1.0)[:, None]
+            z = np.zeros(3)
+            w0 = duration * np.asarray(z if v0 is None else v0, float)
+            w1 = duration * np.asarray(z if v1 is None else v1, float)
+            h_v0 = tau - 6 * tau**3 + 8 * tau**4 - 3 * tau**5
+            h_v1 = -4 * tau**3 + 7 * tau**4 - 3 * tau**5
+            p = p0 + s[:, None] * (p1 - p0) + h_v0 * w0 + h_v1 * w1
+            sr = s
+        elif lift_m > 0:
             horiz = min_jerk((s - 0.12) / 0.76)
             bump = min_jerk(s / 0.4) - min_jerk((s - 0.6) / 0.4)
             p = p0 + horiz[:, None] * (p1 - p0) + lift_m * bump[:, None] * np.array([0, 0, 1.0])

@@ -114,6 +114,15 @@ class SimulationConfig:
     p_handover_in: float = 0.0  # the first object is taken from the (unseen) other hand
     p_handover_out: float = 0.0  # the last object is given to the (unseen) other hand
     p_rest_on_object: float = 0.0  # the hand rests on the object before its grasp / after release
+    # A power grasp on an upright cylinder let go by sliding the hand up off it along the
+    # cylinder's axis with the grip unchanged (the fingers do not open: the fingertip area does
+    # not change); people do this with a glass or a bottle when nothing is above it.
+    p_slide_off: float = 0.0
+    slide_loosen: Range = (0.0, 0.05)  # share of the preshape opening the grip loosens by
+    # A handover (in or out) made on the move: the hand does not stop while its fingers close
+    # on (open from) the object the other hand holds out; it passes at this speed, m/s.
+    p_handover_moving: float = 0.0
+    handover_pass_speed: Range = (0.08, 0.2)
     p_keypoints: float = 0.0  # 21 world keypoints from a camera tracker instead of glove+tracker
     keypoint_rate_hz: Range = (25.0, 30.0)  # video hand trackers
     keypoint_noise_m: Range = (0.002, 0.005)  # per-keypoint jitter of a video hand tracker
@@ -682,6 +691,8 @@ NATURAL: dict = {
     "p_handover_in": 0.2,
     "p_handover_out": 0.2,
     "p_rest_on_object": 0.2,
+    "p_slide_off": 0.5,
+    "p_handover_moving": 0.5,
     "p_keypoints": 0.35,
     "hand_length": (0.16, 0.22),
     "hand_breadth": (0.072, 0.096),
@@ -754,6 +765,10 @@ def _natural(rng, cfg) -> _Build:
     handover_out = _chance(cfg.p_handover_out, rng) and plan[-1][1] == "pick"
     rest_before = _chance(cfg.p_rest_on_object, rng) and not handover_in
     rest_after = _chance(cfg.p_rest_on_object, rng) and not handover_out
+    # Handovers on the move: the hand does not stop at the object the other hand holds out.
+    moving_in = handover_in and _chance(cfg.p_handover_moving, rng)
+    moving_out = handover_out and _chance(cfg.p_handover_moving, rng)
+    tags = []
 
     ch = Choreographer(
         _rest_pose(rng), relaxed, {o.shape.name: o.T_W_O for o in scene.objects}, cfg.fine_rate_hz
@@ -772,6 +787,11 @@ def _natural(rng, cfg) -> _Build:
         straight = straight and plan[i + 1][1] != "regrasp" and plan[i + 1][0] != j
         open_fraction = _draw(cfg.open_fraction, rng)
         T_grasp, approach, T_obj0 = grasp.T_W_H, grasp.approach_W, obj.T_W_O.copy()
+        last_out = i == n_sub - 1 and (handover_out or rest_after)
+        # Sliding off along the axis needs an upright cylinder held in a power grasp.
+        slide = (
+            leaf.startswith("volar.cylindrical") and not last_out and _chance(cfg.p_slide_off, rng)
+        )
         if i == 0:
             if rest_before:
                 # The recording starts with the hand lying open on the object.
@@ -799,6 +819,25 @@ def _natural(rng, cfg) -> _Build:
         if rest_before and i == 0:
             t_grasp = ch.time + rng.uniform(0.25, 0.4) / speed
             ch.move(T_grasp, t_grasp - ch.time, glove_target=grasp.glove, still=True)
+        elif moving_in and i == 0:
+            # Taken on the move: the hand opens on its way, slows to a passing speed along the
+            # approach, closes on the object as it passes and carries it on toward the place.
+            v = _draw(cfg.handover_pass_speed, rng) * speed
+            a = approach / np.linalg.norm(approach)
+            T_pre = T_grasp.copy()
+            T_pre[:3, 3] -= 0.03 * a
+            ch.move(T_pre, rng.uniform(1.0, 1.5) / speed, glove_target=grasp.open_glove, v1=v * a)
+            xy = S.free_spot(obj.shape, obj.T_W_O[:2, 3], (0.15, 0.25), [
+                o for o in scene.objects if o.shape.name != name], rng)  # fmt: skip
+            T_after_in = _place_pose(obj, xy, rng)
+            T_H_O_in = invert_transform(T_grasp) @ T_obj0
+            T_place_in = T_after_in @ invert_transform(T_H_O_in)
+            d = T_place_in[:3, 3] - T_grasp[:3, 3]
+            d /= max(np.linalg.norm(d), 1e-9)
+            ch.move(T_grasp, float(np.clip(0.03 / v, 0.15, 0.4)), glove_target=grasp.glove,
+                    v0=v * a, v1=v * d)  # fmt: skip
+            t_grasp = ch.time
+            tags.append("handover in on the move")
         else:
             d = np.linalg.norm(T_grasp[:3, 3] - ch.T_W_H[:3, 3])
             short = kind == "regrasp" or d < 0.1
@@ -812,11 +851,15 @@ def _natural(rng, cfg) -> _Build:
                 open_fraction=open_fraction,
                 close_lag=(rng.uniform(0.03, 0.08) if flow_g else rng.uniform(0.15, 0.3)) / speed,
             )
-        if not flow_g:
+        if not flow_g and not (moving_in and i == 0):
             ch.hold(rng.uniform(0.15, 0.45) / speed, still=True)
         T_H_O = invert_transform(T_grasp) @ T_obj0
         others = [o for o in scene.objects if o.shape.name != name]
-        if kind == "turn":
+        if moving_in and i == 0:
+            # carried on from the passing grasp down to the place (no stop on the way)
+            ch.move(T_place_in, rng.uniform(1.2, 1.8) / speed, carry=name, v0=v * d)
+            T_after = T_after_in
+        elif kind == "turn":
             yaw = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 1.5)
             c = obj.T_W_O[:3, 3]
             T_after = make_transform(rot_z(yaw) @ obj.T_W_O[:3, :3], c)
@@ -833,16 +876,58 @@ def _natural(rng, cfg) -> _Build:
                 T_air = T_obj0.copy()
                 T_air[:3, 3] += [rng.uniform(-0.05, 0.05), rng.uniform(-0.1, 0.0), 0.0]
                 T_air[2, 3] += rng.uniform(0.12, 0.2)
-                ch.move(T_air @ invert_transform(T_H_O), rng.uniform(1.2, 1.8) / speed, carry=name)
+                H_air = T_air @ invert_transform(T_H_O)
+                v_out = None
+                if moving_out:
+                    # ... on the move: the hand passes the handover point without stopping.
+                    v = _draw(cfg.handover_pass_speed, rng) * speed
+                    dw = H_air[:3, 3] - ch.T_W_H[:3, 3]
+                    dw /= max(np.linalg.norm(dw), 1e-9)
+                    v_out = v * dw
+                ch.move(H_air, rng.uniform(1.2, 1.8) / speed, carry=name, v1=v_out)
             else:
                 ch.move(
                     T_after @ invert_transform(T_H_O), rng.uniform(1.4, 2.2) / speed,
                     carry=name, lift_m=lift,
                 )  # fmt: skip
-        if not flow_r:
+        moving_release = moving_out and i == n_sub - 1
+        if slide:
+            # the object is set down and comes to rest before the hand slides off it
+            ch.hold(rng.uniform(0.1, 0.3) / speed, still=True)
+        elif not flow_r and not moving_release:
             ch.hold(rng.uniform(0.15, 0.4) / speed, still=True)
         t_release = ch.time
-        if handover_out and i == n_sub - 1:
+        if moving_release:
+            # The fingers open as the hand passes on; the other hand keeps the object there,
+            # then sets it down.
+            f = _draw(cfg.release_opening, rng)
+            T = ch.T_W_H.copy()
+            d_open = rng.uniform(0.2, 0.3) / speed
+            T[:3, 3] += v_out * d_open
+            ch.move(T, d_open, glove_target=grasp.glove + f * (grasp.open_glove - grasp.glove),
+                    v0=v_out)  # fmt: skip
+            P0 = ch.object_pose_now(name)
+            tt = np.arange(1, int(round(1.2 / speed / ch.dt)) + 1) * ch.dt
+            s = min_jerk(tt / tt[-1])[:, None]
+            P = np.repeat(P0[None], len(tt), 0)
+            P[:, :3, 3] = (1 - s) * P0[:3, 3] + s * T_after[:3, 3]
+            P[:, :3, :3] = T_after[:3, :3]
+            ch.explicit(name, tt, np.repeat(ch.glove[None], len(tt), 0), P)
+            T = ch.T_W_H.copy()
+            T[:3, 3] += [0.0, -rng.uniform(0.05, 0.1), rng.uniform(0.02, 0.05)]
+            ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (ch.glove + relaxed))
+            tags.append("handover out on the move")
+        elif slide:
+            # Let go without opening: the hand slides up off the cylinder along its axis, the
+            # grip unchanged (loosened a little at most), until it is clear of the top.
+            f = _draw(cfg.slide_loosen, rng)
+            T = ch.T_W_H.copy()
+            axis = ch.object_pose_now(name)[:3, 2]
+            T[:3, 3] += (obj.shape.height + rng.uniform(0.02, 0.04)) * axis
+            g_rel = grasp.glove + f * (grasp.open_glove - grasp.glove)
+            ch.move(T, rng.uniform(0.5, 0.8) / speed, glove_target=g_rel)
+            tags.append("slide-off")
+        elif handover_out and i == n_sub - 1:
             f = _draw(cfg.release_opening, rng)
             ch.glove_to(grasp.glove + f * (grasp.open_glove - grasp.glove), 0.2 / speed)
             P0 = ch.object_pose_now(name)
@@ -872,7 +957,7 @@ def _natural(rng, cfg) -> _Build:
         ch.move(_rest_pose(rng), rng.uniform(1.0, 1.4) / speed, glove_target=relaxed)
         ch.hold(rng.uniform(0.5, 0.9) / speed)
     motion = ch.finish(rng, tremor_m=0.00015 * cfg.tremor, sway_m=0.0008 * cfg.tremor)
-    kinds = ", ".join(kd for _, kd in plan)
+    kinds = ", ".join([kd for _, kd in plan] + tags)
     desc = f"natural {n_sub}-task on {k} objects ({kinds})"
     return _Build(desc, Scene(tuple(objs)), motion, subs, model)
 
