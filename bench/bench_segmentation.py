@@ -80,6 +80,7 @@ def save_profiles(bundle: Path, cache: Path, **extra) -> None:
         t=p.t,
         area=p.area,
         speed=np.zeros(0) if p.speed is None else p.speed,
+        height=np.zeros(0) if p.height is None else p.height,
         finger_motion=p.finger_motion,
         truth=json.dumps(rec.truth),
         **extra,
@@ -116,6 +117,7 @@ def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
             out.append({"seed": seed, "skipped": str(d["skipped"])})
             continue
         truth = json.loads(str(d["truth"]))
+        height = d["height"] if "height" in d and d["height"].size else None
         out.append(
             {
                 "seed": seed,
@@ -123,6 +125,7 @@ def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
                 "area": d["area"],
                 "speed": d["speed"] if d["speed"].size else None,
                 "finger_motion": d["finger_motion"],
+                "height": height,
                 "truth": truth["subtasks"],
                 "description": truth["description"],
                 "input": truth.get("input", "glove"),
@@ -193,14 +196,14 @@ def natural_suite(seeds, work: Path, *, simulate_only: bool = False) -> None:
     rows, t_seg = [], []
     for r in recs:
         t0 = time.perf_counter()
-        seg = segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])
+        seg = segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"], height=r["height"])
         t_seg.append(time.perf_counter() - t0)
         rows.append((r, seg))
     print(score_natural(rows))
     print(f"segment_arrays: median {np.median(t_seg) * 1e3:.1f} ms per recording")
     kinds = {}
     for r, seg in rows:
-        for kind in ("turn", "regrasp", "keypoints"):
+        for kind in ("turn", "regrasp", "keypoints", "slide-off", "on the move"):
             if kind in r["description"] or r["input"] == kind:
                 kinds.setdefault(kind, []).append((r, seg))
     for kind, sub in sorted(kinds.items()):
@@ -236,7 +239,13 @@ def main():
         work.mkdir(parents=True, exist_ok=True)
         recs = [r for r in suite_profiles(items, work, verbose=True) if "skipped" not in r]
         rows = [
-            (r, segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])) for r in recs
+            (
+                r,
+                segment_arrays(
+                    r["t"], r["area"], r["speed"], r["finger_motion"], height=r["height"]
+                ),
+            )
+            for r in recs
         ]
         print(f"mixed suite, seeds {args.mixed}-{args.mixed + args.n - 1} (segmentation only)")
         print(score_natural(rows))

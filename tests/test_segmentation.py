@@ -537,6 +537,13 @@ def test_pillow_hand_checked_grasps_and_releases_within_0_3_s(pillow_profiles):
     assert np.max(np.abs(r - PILLOW_RELEASES)) <= 0.3
 
 
+NATURAL_SEEDS = {
+    2500006: ("regrasp", "handover in on the move"),
+    2500014: ("regrasp", "slide-off"),
+    2500026: ("slide-off", "handover out on the move"),
+}
+
+
 @pytest.fixture(scope="session")
 def natural_profiles(tmp_path_factory):
     """Two simulated "natural" recordings (tuning seeds 2500000+ of issue 15)."""
@@ -546,7 +553,7 @@ def natural_profiles(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("natural")
     out = {}
-    for seed in (2500007, 2500014):
+    for seed in NATURAL_SEEDS:
         path = simulate("natural", root / f"n{seed}", seed=seed, image_width=80, image_height=60)
         rec = load_recording(path)
         track = hand_track(rec)
@@ -554,11 +561,16 @@ def natural_profiles(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("seed", [2500007, 2500014])
-def test_simulated_natural_regrasp_turn_keypoints(natural_profiles, seed):
-    # 2500007: pick, regrasp in place, turn on the table, 25-30 Hz keypoints with dropouts;
-    # 2500014: two picks (one into a partial release) and a regrasp in place, glove input.
+@pytest.mark.parametrize("seed", NATURAL_SEEDS)
+def test_simulated_natural_recordings(natural_profiles, seed):
+    # Tuning seeds of issue 15 (with the simulator's slide-off and handovers on the move):
+    # 2500006: two picks, two regrasps in place, the first object taken from the other hand on
+    # the move, 25-30 Hz keypoints with dropouts; 2500014: two picks and a regrasp in place,
+    # one released by sliding the hand up off a cylinder, glove input; 2500026: three picks,
+    # one slid off, the last object given to the other hand on the move, keypoints.
     prof, truth = natural_profiles[seed]
+    for tag in NATURAL_SEEDS[seed]:
+        assert tag in truth["description"]
     seg = segment(prof)
     _match_truth(seg, truth, 0.3)
 
@@ -581,3 +593,136 @@ def test_simulated_screw_repetition_and_none_for_pick_and_place(sim_profiles):
         seg = segment(prof)
         rep = detect_repetition(prof.t, prof.area, [s.manipulation for s in seg.subtasks])
         assert rep.intervals == ()
+
+
+# ---- issue 15, cause 4 and point 3: releases and grasps the fingertip area cannot place
+
+
+def _hand_3d(t, kt, kp):
+    """Hand speed (m/s) and height (m) of minimum-jerk moves through 3-D keyframes."""
+    p = min_jerk_keyframes(t, kt, kp)
+    return np.linalg.norm(np.gradient(p, t, axis=0), axis=1), p[:, 2]
+
+
+def _slide_off(opening_start: float):
+    """Grasp at 2.0 s, carried to a place (rest 4.0-4.4 s), the hand slides 15 cm up off the
+    object with the grip unchanged (4.4-5.0 s), rests, reaches for a second object (5.4-6.8 s)
+    with the fingers opening from ``opening_start``, grasps it at 6.8 s, sets it down and lets
+    go at 9.0 s (the fingers open at rest), departs."""
+    t = np.arange(0, 12, 0.01)
+    speed, height = _hand_3d(
+        t, [0, 0.5, 2.0, 2.5, 4.0, 4.4, 5.0, 5.4, 6.8, 7.2, 8.6, 9.0, 10.5, 12],
+        [(0, 0, 0.1), (0, 0, 0.1), (0.3, 0, 0.05), (0.3, 0, 0.05), (0.5, 0.1, 0.05),
+         (0.5, 0.1, 0.05), (0.5, 0.1, 0.2), (0.5, 0.1, 0.2), (0.2, 0.3, 0.05),
+         (0.2, 0.3, 0.05), (0.0, 0.3, 0.05), (0.0, 0.3, 0.05), (0, 0, 0.1), (0, 0, 0.1)],
+    )  # fmt: skip
+    a = min_jerk_keyframes(
+        t, [0, 0.5, 1.4, 2.0, opening_start, 6.2, 6.8, 9.0, 9.6, 12],
+        [20, 20, 60, 12, 12, 55, 12, 12, 35, 35],
+    )[:, 0]  # fmt: skip
+    return t, a * 1e-4, speed, height
+
+
+def test_release_by_sliding_off_then_a_reach_with_a_preshape():
+    # The fingers open only 0.2 s into the next reach, with the hand on its way: by the area
+    # rule a reach's preshape, which made the closure at 2.0 s "no grasp" (the first subtask
+    # was lost). The hand carried the closure, set it down (rest 4.0-4.4 s) and left that
+    # place before the fingers moved: the release is where it left, 4.4 s.
+    t, a, speed, _ = _slide_off(opening_start=5.6)
+    seg = segment_arrays(t, a, speed)
+    assert seg.n == 2
+    s0, s1 = seg.subtasks
+    assert abs(s0.grasp_time - 2.0) <= 0.1 and abs(s0.release_time - 4.4) <= 0.1
+    assert abs(s1.grasp_time - 6.8) <= 0.1 and abs(s1.release_time - 9.0) <= 0.1
+    assert any("left the place" in w for w in seg.warnings)
+
+
+def test_release_by_sliding_off_needs_the_height_when_the_fingers_open_at_a_rest():
+    # The fingers open as the next reach starts, from a rest at the top of the slide: that is
+    # how a release at a place looks too, so without the hand's height the release is taken
+    # there (5.4 s, late). With it, the hand is seen to have risen 15 cm above the place where
+    # it set the object down: released at 4.4 s.
+    t, a, speed, height = _slide_off(opening_start=5.4)
+    late = segment_arrays(t, a, speed)
+    assert late.n == 2 and abs(late.subtasks[0].release_time - 5.4) <= 0.1
+    seg = segment_arrays(t, a, speed, height=height)
+    assert seg.n == 2
+    assert abs(seg.subtasks[0].release_time - 4.4) <= 0.1
+    assert abs(seg.subtasks[1].grasp_time - 6.8) <= 0.1
+    assert abs(seg.subtasks[1].release_time - 9.0) <= 0.1
+    high = SegmentationConfig(slide_min_rise_m=0.2)  # the rule is what moved the release
+    assert abs(segment_arrays(t, a, speed, config=high, height=height).subtasks[0]
+               .release_time - 5.4) <= 0.1  # fmt: skip
+
+
+def test_a_pause_in_the_air_is_not_the_place():
+    # Carried up, paused in the air (3.0-3.4 s), carried on and down to the table, let go at
+    # rest there at 4.8 s: the pause is no place (the hand came down from it), the release
+    # is the opening.
+    t = np.arange(0, 8, 0.01)
+    speed, height = _hand_3d(
+        t, [0, 0.5, 2.0, 2.4, 3.0, 3.4, 4.4, 4.8, 6.0, 8],
+        [(0, 0, 0.1), (0, 0, 0.1), (0.3, 0, 0.05), (0.3, 0, 0.05), (0.4, 0, 0.15),
+         (0.4, 0, 0.15), (0.6, 0.1, 0.05), (0.6, 0.1, 0.05), (0.3, -0.1, 0.1),
+         (0.3, -0.1, 0.1)],
+    )  # fmt: skip
+    a = min_jerk_keyframes(t, [0, 0.5, 1.4, 2.0, 4.8, 5.3, 8], [20, 20, 60, 12, 12, 35, 35])
+    seg = segment_arrays(t, a[:, 0] * 1e-4, speed, height=height)
+    assert seg.n == 1
+    assert abs(seg.subtasks[0].release_time - 4.8) <= 0.1
+
+
+def _bells(t, pieces):
+    """Speed as a sum of raised-cosine pieces (t0, t1, v0, v_peak, v1), m/s."""
+    v = np.zeros_like(t)
+    for t0, t1, v0, vp, v1 in pieces:
+        m = (t >= t0) & (t < t1)
+        u = (t[m] - t0) / (t1 - t0)
+        tm = 0.5
+        left = u < tm
+        v[m] = np.where(
+            left,
+            v0 + (vp - v0) * 0.5 * (1 - np.cos(np.pi * u / tm)),
+            v1 + (vp - v1) * 0.5 * (1 + np.cos(np.pi * (u - tm) / (1 - tm))),
+        )
+    return v
+
+
+def test_grasp_on_the_move():
+    # A handover in passing: the hand slows to 0.2 m/s (a third of its approach's peak, so it
+    # never stops) as the fingers close at 2.0 s, and carries the object on to the table.
+    t = np.arange(0, 7, 0.01)
+    speed = _bells(t, [(0.5, 2.0, 0.0, 0.6, 0.2), (2.0, 3.5, 0.2, 0.4, 0.0),
+                       (4.2, 5.4, 0.0, 0.4, 0.0)])  # fmt: skip
+    a = min_jerk_keyframes(t, [0, 0.5, 1.5, 2.0, 4.0, 4.5, 7], [20, 20, 60, 12, 12, 35, 35])
+    seg = segment_arrays(t, a[:, 0] * 1e-4, speed)
+    assert seg.n == 1
+    assert abs(seg.subtasks[0].grasp_time - 2.0) <= 0.1
+    assert abs(seg.subtasks[0].release_time - 4.0) <= 0.1
+    assert any("grasp(s) at" in w and "taken in passing" in w for w in seg.warnings)
+    strict = SegmentationConfig(pass_speed_fraction=0.2)  # must slow below 0.12 m/s
+    assert segment_arrays(t, a[:, 0] * 1e-4, speed, config=strict).n == 0
+
+
+def test_fingers_closing_throughout_a_movement_are_no_grasp_on_the_move():
+    # The fingers relax (close) throughout a long movement that dips to 0.2 m/s without
+    # stopping: no approach ends in that closure, so it is no grasp.
+    t = np.arange(0, 7, 0.01)
+    speed = _bells(t, [(0.5, 2.5, 0.0, 0.5, 0.2), (2.5, 4.5, 0.2, 0.5, 0.0)])
+    a = min_jerk_keyframes(t, [0, 0.6, 2.5, 7], [40, 40, 15, 15])
+    assert segment_arrays(t, a[:, 0] * 1e-4, speed).n == 0
+
+
+def test_release_on_the_move():
+    # Grasped at rest at 2.0 s, carried; the fingers open at 3.6 s with the hand still moving
+    # (given to the other hand in passing), the hand moving on. By the area rule alone a
+    # reach's preshape (the grasp was lost); the hand had carried the closure 25 cm.
+    t = np.arange(0, 7, 0.01)
+    speed = _bells(t, [(0.5, 2.0, 0.0, 0.5, 0.0), (2.4, 3.6, 0.0, 0.4, 0.25),
+                       (3.6, 4.8, 0.25, 0.3, 0.0)])  # fmt: skip
+    a = min_jerk_keyframes(t, [0, 0.5, 1.4, 2.0, 3.6, 4.1, 7], [20, 20, 60, 12, 12, 35, 35])
+    seg = segment_arrays(t, a[:, 0] * 1e-4, speed)
+    assert seg.n == 1
+    assert abs(seg.subtasks[0].grasp_time - 2.0) <= 0.1
+    assert abs(seg.subtasks[0].release_time - 3.6) <= 0.1
+    assert any("let go in passing" in w for w in seg.warnings)

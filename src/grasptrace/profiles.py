@@ -3,7 +3,9 @@
 On the uniform timeline the analysis needs three profiles [paper]: the fingertip polygon area
 A(t), the hand speed v(t) and the volume sweep rate R(t) = A(t)·v(t). This module also derives a
 fourth one, the *finger motion* (how fast the fingertips move relative to each other), which the
-segmentation uses to pick the grasp frame of least finger motion (analysis.md §2, [ours]).
+segmentation uses to pick the grasp frame of least finger motion (analysis.md §2, [ours]), and
+the hand's *height* (world z, up), which tells the segmentation a hand that rose off an object
+it had set down (a release with no opening of the fingers, [ours]).
 
 Missing data. A frame whose five tips are not all finite is *invalid* for the area and finger
 motion; a frame whose hand origin is not finite is invalid for the speed. Invalid frames are
@@ -88,6 +90,9 @@ class Profiles:
     origin_valid : (n,) bool
         Frames whose hand origin was measured (all False when the origin is unknown).
     warnings : tuple of str
+    height : (n,) float or None
+        Height of the hand origin, m: its world z (smoothed like the speed), z pointing up
+        away from the table (hand-model.md); None when the speed is None.
     """
 
     t: np.ndarray
@@ -98,6 +103,7 @@ class Profiles:
     tips_valid: np.ndarray
     origin_valid: np.ndarray
     warnings: tuple[str, ...] = field(default=())
+    height: np.ndarray | None = None
 
     @property
     def rate_hz(self) -> float:
@@ -276,6 +282,7 @@ def compute_profiles(
 
     speed = None
     sweep = None
+    height = None
     if origin_W is None:
         origin_valid = np.zeros(n, dtype=bool)
     else:
@@ -296,8 +303,10 @@ def compute_profiles(
                 "linearly interpolated from the neighbouring measured frames"
             )
             origin = _fill_invalid(t, origin, origin_valid)
-        vel = np.gradient(_smooth(origin, window, config.smoothing_order), dt, axis=0)
+        smooth = _smooth(origin, window, config.smoothing_order)
+        vel = np.gradient(smooth, dt, axis=0)
         speed = np.linalg.norm(vel, axis=1)
+        height = smooth[:, 2].copy()
         sweep = area * speed
 
     return Profiles(
@@ -309,4 +318,5 @@ def compute_profiles(
         tips_valid=tips_valid,
         origin_valid=origin_valid,
         warnings=tuple(warnings),
+        height=height,
     )

@@ -46,6 +46,16 @@ regrip within the manipulation (the return of a screwing stroke). No transport i
 grasp may manipulate in place. A closure with no release is held to the end of the recording
 only when the hand carries it at least ``transport_min_travel_m`` (else: the hand at rest).
 
+Releases and grasps the fingers do not place (issue 15). A hold whose fingers contradict it
+only once the hand is on its way (a "preshape" or a "drift") was let go where the hand left the
+place it had carried the closure to (at least ``transport_min_travel_m``) and set it down (a
+rest, left by at least ``depart_min_travel_m``): a grip slid off unchanged. An opening at a later
+rest is such a release only when the hand rose ``slide_min_rise_m`` above that place (the
+height profile). An opening during a movement that carried the closure without setting it down
+is a release on the move. When the hand does not stop at a closure, it is a grasp on the move if
+the hand slowed to ``pass_speed_fraction`` of the approach's speed, the closure ends an approach
+and the hand carries the object on.
+
 Without hand speed (wrist-local keypoints) there are no breakpoints and no subtasks, with a
 warning; ``area_only`` (opt-in) finds them from the area alone.
 
@@ -175,6 +185,21 @@ class SegmentationConfig:
         above the held area (a preshape opens the hand wide); a smaller rise while the hand
         moves is the jitter of tracked fingertips or fingers shifting on a carried object:
         the object is still held.
+    pass_speed_fraction : float
+        [ours] a grasp on the move (a handover in passing): when the hand does not stop
+        (rule 2b fails), a closure is still a grasp when the hand has slowed to at most this
+        fraction of the approach's peak speed as the fingers stop closing, the closure ends
+        an approach (``approach_open_fraction``) and the hand then carries the object at
+        least ``transport_min_travel_m``: people slow down to take an object from another
+        hand, but need not stop.
+    slide_min_rise_m : float
+        [ours] a release with no opening of the fingers: the hand carried the closure at
+        least ``transport_min_travel_m``, came to rest (set the object down) and left that
+        place by ``depart_min_travel_m`` before the fingers moved (see ``_by_the_hand``).
+        When the fingers then opened at a later rest, that place was where the object was
+        let go only if the hand had risen at least this far above it, m: a set-down object
+        rests below the hand that slid up off it (a glass held in a power grasp), while a
+        hand that paused in the air and then set the object down lower opens at the place.
     depart_min_travel_m : float
         [ours] after a release the hand departs: it travels at least this far before the
         fingers close back to the held area, m; an opening without such a departure is a
@@ -225,6 +250,8 @@ class SegmentationConfig:
     release_max_travel_m: float = 0.008
     depart_min_travel_m: float = 0.03
     preshape_min_rise: float = 0.3
+    slide_min_rise_m: float = 0.05
+    pass_speed_fraction: float = 0.5
     transport_min_travel_m: float = 0.05
     require_transport: bool = False
     min_manipulation_s: float = 0.0
@@ -241,6 +268,7 @@ class SegmentationConfig:
             "area_reference_fraction",
             "approach_open_fraction",
             "closure_min_drop",
+            "pass_speed_fraction",
         ):
             value = getattr(self, name)
             if not 0.0 < value < 1.0:
@@ -260,6 +288,7 @@ class SegmentationConfig:
             "transport_min_travel_m",
             "approach_min_travel_m",
             "preshape_min_rise",
+            "slide_min_rise_m",
             "stop_window_s",
         ):
             value = getattr(self, name)
@@ -350,7 +379,9 @@ def _runs(mask: np.ndarray, merge_gap: int) -> np.ndarray:
 class _Signals:
     """Precomputed signals and run tables shared by the rules."""
 
-    def __init__(self, t, area, speed, finger_motion, cfg: SegmentationConfig, dt: float):
+    def __init__(
+        self, t, area, speed, finger_motion, cfg: SegmentationConfig, dt: float, height=None
+    ):
         self.t = t
         self.n = t.size
         self.dt = dt
@@ -372,6 +403,7 @@ class _Signals:
         else:
             self.r_fine = np.gradient(area, dt) / self.area
         self.speed = speed
+        self.height = height
         self.finger_motion = finger_motion
         gap = max(int(round(cfg.run_merge_gap_s / dt)), 1)
         la = np.log(self.area)
@@ -483,6 +515,34 @@ def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
     return i_grasp
 
 
+def _grasp_on_the_move(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
+    """Grasp frame of a closing run taken with the hand not stopping, or None.
+
+    A hand taking an object in passing (from the other hand, a handover on the move) slows
+    down but need not stop: the closure itself is the evidence, with the hand slowed to at
+    most ``pass_speed_fraction`` of the approach's peak speed when the fingers stop closing,
+    the closure at the end of an approach (``_ends_an_approach``: fingers relaxing as a hand
+    moves close throughout its movement), and (checked by the caller) the object carried on
+    at least ``transport_min_travel_m``. The run must pass rule 2's closure tests.
+    """
+    cfg = sig.cfg
+    i_end = sig.closure_end(run)
+    if i_end <= i_from:
+        return None
+    a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
+    if sig.area[i_end] > (1.0 - cfg.grasp_area_drop) * a_peak:
+        return None
+    s0 = max(int(run[0]) - int(round(cfg.run_merge_gap_s / sig.dt)), i_from)
+    if sig.area[i_end] > (1.0 - cfg.closure_min_drop) * float(sig.area[s0 : i_end + 1].max()):
+        return None
+    v_ref = float(sig.speed[i_from : i_end + 1].max())
+    if not v_ref > 0.0 or sig.speed[i_end] > cfg.pass_speed_fraction * v_ref:
+        return None
+    if not _ends_an_approach(sig, i_from, run, i_end):
+        return None
+    return i_end
+
+
 def _held_level(sig: _Signals, i_g: int) -> float:
     k = max(int(round(sig.cfg.hold_reference_s / sig.dt)), 1)
     return float(np.median(sig.area[i_g : i_g + k + 1]))
@@ -529,7 +589,8 @@ def _follow_hold(sig: _Signals, i_g: int, a_peak: float) -> tuple[str, int | Non
             continue  # too small an opening: still held
         i_on = max(sig.opening_onset(run), k_free)
         if float(sig.area[i_g : i_on + 1].min()) < floor:
-            return "drift", None, i_on
+            i_drift = i_g + int(np.argmax(sig.area[i_g : i_on + 1] < floor))
+            return _by_the_hand(sig, i_g, i_drift, "drift", None, i_on)
         # The hand's travel while the fingers open *enough to let go*: from the opening's
         # onset until the area first reaches the release level. A release may run straight
         # into the next reach, whose preshape keeps the fingers opening for most of it; only
@@ -543,23 +604,86 @@ def _follow_hold(sig: _Signals, i_g: int, a_peak: float) -> tuple[str, int | Non
                 # the hand wide. Still held.
                 k_free = e
                 continue
-            return "preshape", None, e
+            return _by_the_hand(sig, i_g, i_on, "preshape", None, e)
         # Depart: the hand leaves before the fingers close back onto the object (the area
         # falls below the release level again after the opening's top). Fingers that stay
         # open to the end of the recording have let go (the recording ends in the depart).
         i_top = i_on + int(np.argmax(sig.area[i_on : e + 1]))
         back = np.flatnonzero(sig.area[i_top:] < level)
         if not back.size:
-            return "release", i_on, e
+            return _by_the_hand(sig, i_g, i_on, "release", i_on, e)
         i_back = i_top + int(back[0])
         if path[i_back] - path[i_on] >= cfg.depart_min_travel_m:
-            return "release", i_on, e
+            return _by_the_hand(sig, i_g, i_on, "release", i_on, e)
         k_free = i_back  # a regrip: the fingers closed again where they were (e.g. screwing)
     if float(sig.area[i_g:].min()) < floor:
-        return "drift", None, n - 1
+        i_drift = i_g + int(np.argmax(sig.area[i_g:] < floor))
+        return _by_the_hand(sig, i_g, i_drift, "drift", None, n - 1)
     if path[n - 1] - path[i_g] < cfg.transport_min_travel_m:
         return "rest", None, n - 1
     return "held", None, n - 1
+
+
+def _by_the_hand(
+    sig: _Signals, i_g: int, i_lim: int, verdict: str, i_r: int | None, i_next: int
+) -> tuple[str, int | None, int]:
+    """The release as the hand's motion shows it, when the fingers' evidence at ``i_lim`` (an
+    opening, or a closing past the held area) began with the hand on its way.
+
+    A hand lets go of an object it carried in one of two ways the fingertip area alone cannot
+    place. (a) It set the object down and slid off it with the grip unchanged (a power grasp
+    drawn up along a glass): the hand carried the closure at least
+    ``transport_min_travel_m``, came to rest (the object set down: the speed at most rule 2's
+    stop speed relative to the hold's peak speed), and then left that place by at least
+    ``depart_min_travel_m`` before the fingers moved; their opening is the next reach's
+    preshape, their closing the relaxing of an empty hand. The release ("placed") is where
+    the hand leaves the place: the last frame of that rest at rule 2's arrival speed. (b) It
+    opened on the move (a handover in passing): an opening that starts with the hand moving
+    after it carried the closure at least ``transport_min_travel_m`` without setting it down
+    is the release, at its onset ("on the move"), not a reach's preshape. Otherwise
+    ``(verdict, i_r, i_next)`` is returned unchanged: an opening that starts at a rest is let
+    go there, and a closure the hand never carried was no grasp.
+    """
+    cfg = sig.cfg
+    v = sig.speed
+    path = sig.path
+    if i_lim - i_g < 2:
+        return verdict, i_r, i_next
+    seg = v[i_g : i_lim + 1]
+    v_ref = float(seg.max())
+    noise = cfg.arrival_noise_factor * sig.v_floor
+    v_stop = max(cfg.stop_speed_fraction * v_ref, noise)
+    carried = path[i_g : i_lim + 1] - path[i_g] >= cfg.transport_min_travel_m
+    left = path[i_lim] - path[i_g : i_lim + 1] >= cfg.depart_min_travel_m
+    rests = np.flatnonzero((seg <= v_stop) & carried & left)
+    if verdict == "release" and rests.size:
+        # The fingers opened at a rest after the hand had left a place: the place is where
+        # it set the object down only if the hand then rose off it (a set-down object rests
+        # below the hand that slid up off it); a hand that paused in the air and then set the
+        # object down lower opens at the place, and that is the release.
+        if sig.height is None:
+            return verdict, i_r, i_next
+        rose = sig.height[i_lim] - sig.height[i_g + rests] >= cfg.slide_min_rise_m
+        rests = rests[rose]
+    if rests.size:
+        k = int(rests[-1])
+        if sig.height is not None:
+            # The place is where the hand came down to set the object on its support: the
+            # lowest of the rests (a pause in the air, or the top of a slide, is higher).
+            low = int(rests[np.argmin(sig.height[i_g + rests])])
+            gaps = np.flatnonzero(np.diff(rests) > 1)
+            ends = np.append(rests[gaps], rests[-1])
+            k = int(ends[np.searchsorted(ends, low)])
+        # Refine to the last frame of this rest that is still at the arrival speed.
+        fast = np.flatnonzero(seg[: k + 1] > v_stop)
+        k0 = int(fast[-1]) + 1 if fast.size else 0
+        thr = min(max(cfg.arrival_speed_fraction * v_ref, noise), v_stop)
+        arrived = k0 + np.flatnonzero(seg[k0 : k + 1] <= thr)
+        k = int(arrived[-1]) if arrived.size else k
+        return "placed", i_g + k, i_next
+    if verdict == "preshape" and carried[-1]:
+        return "on the move", i_lim, i_next
+    return verdict, i_r, i_next
 
 
 def _ends_an_approach(sig: _Signals, i_from: int, run: np.ndarray, i_g: int) -> bool:
@@ -614,6 +738,8 @@ def segment_arrays(
     speed: np.ndarray | None = None,
     finger_motion: np.ndarray | None = None,
     config: SegmentationConfig = SegmentationConfig(),
+    *,
+    height: np.ndarray | None = None,
 ) -> Segmentation:
     """Segment a task from its motion profiles given as arrays.
 
@@ -629,6 +755,9 @@ def segment_arrays(
         Finger articulation rate (see :class:`grasptrace.profiles.Profiles`), for the grasp
         frame; without it the area rate is used.
     config : SegmentationConfig
+    height : (n,) float or None
+        Height of the hand (world z, up), m; without it a hand that slid up off an object
+        it set down, its fingers opening only at the next reach, is released late.
 
     Returns
     -------
@@ -645,7 +774,7 @@ def segment_arrays(
     except GrasptraceError as exc:
         raise SegmentationError(str(exc)) from exc
     n = t.size
-    arrays = {"area": area, "speed": speed, "finger_motion": finger_motion}
+    arrays = {"area": area, "speed": speed, "finger_motion": finger_motion, "height": height}
     clean = {}
     for name, x in arrays.items():
         if x is None:
@@ -660,7 +789,10 @@ def segment_arrays(
             )
         clean[name] = x
     warnings: list[str] = []
-    sig = _Signals(t, clean["area"], clean["speed"], clean["finger_motion"], config, dt)
+    sig = _Signals(
+        t, clean["area"], clean["speed"], clean["finger_motion"], config, dt,
+        height=clean["height"] if clean["speed"] is not None else None,
+    )  # fmt: skip
     if clean["speed"] is None and not config.area_only:
         warnings.append(
             "no hand speed (wrist-local input): the hand's stops, transports and departures "
@@ -684,12 +816,17 @@ def segment_arrays(
     runs = sig.close_runs
     j = 0
     rejected: dict[str, list[float]] = {}
+    by_hand: dict[str, list[float]] = {}  # releases placed by the hand's motion
     while j < len(runs):
         run = runs[j]
         j += 1
         if run[1] <= i_from:
             continue
         i_g = _grasp_candidate(sig, i_from, run)
+        passing = False
+        if i_g is None and sig.speed is not None:
+            i_g = _grasp_on_the_move(sig, i_from, run)
+            passing = i_g is not None
         if i_g is None:
             continue
         a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
@@ -701,11 +838,15 @@ def segment_arrays(
             verdict = "release" if i_r is not None else "held"
         else:
             verdict, i_r, i_next = _follow_hold(sig, i_g, a_peak)
+        if verdict in ("placed", "on the move"):
+            by_hand.setdefault(verdict, []).append(float(t[i_r]))
+            verdict = "release"
         i_end = sig.n - 1 if i_r is None else i_r
         if verdict in ("release", "held"):
             if (t[i_end] - t[i_g]) < config.min_manipulation_s:
                 verdict = "short"
-            elif config.require_transport and sig.speed is not None:
+            elif (config.require_transport or passing) and sig.speed is not None:
+                # A grasp on the move is seen by the object moving on with the hand.
                 if sig.path[i_end] - sig.path[i_g] < config.transport_min_travel_m:
                     verdict = "no transport"
         if verdict not in ("release", "held"):
@@ -715,6 +856,8 @@ def segment_arrays(
                 while j < len(runs) and runs[j][1] <= i_next and runs[j][0] < i_next:
                     j += 1
             continue
+        if passing:
+            by_hand.setdefault("grasp on the move", []).append(float(t[i_g]))
         pairs.append([i_g, i_r])
         if i_r is None:
             break
@@ -732,6 +875,20 @@ def segment_arrays(
         "short": f"the hold lasted less than min_manipulation_s = {config.min_manipulation_s} s",
         "no transport": "the hand did not carry it (require_transport)",
     }
+    how = {
+        "placed": "the fingers moved only after the hand had left the place where it set the "
+        "object down (the grip slid off unchanged): the release is where the hand left",
+        "on the move": "the fingers opened with the hand still moving after it carried the "
+        "object (let go in passing, e.g. a handover)",
+        "grasp on the move": "the fingers closed with the hand slowing but not stopping at "
+        "the end of its approach, then carried the object on (taken in passing, e.g. a "
+        "handover)",
+    }
+    for why, times in by_hand.items():
+        what = "grasp(s)" if why.startswith("grasp") else "release(s)"
+        warnings.append(
+            f"{len(times)} {what} at {', '.join(f'{x:.2f}' for x in times)} s: {how[why]}"
+        )
     for why, times in rejected.items():
         warnings.append(
             f"{len(times)} finger closure(s) with the hand stopped were not taken as grasps "
@@ -798,8 +955,9 @@ def segment(profiles: Profiles, config: SegmentationConfig = SegmentationConfig(
         Its warnings include those of ``profiles``.
     """
     seg = segment_arrays(
-        profiles.t, profiles.area, profiles.speed, profiles.finger_motion, config=config
-    )
+        profiles.t, profiles.area, profiles.speed, profiles.finger_motion, config=config,
+        height=profiles.height,
+    )  # fmt: skip
     return Segmentation(
         subtasks=seg.subtasks,
         episode_indices=seg.episode_indices,

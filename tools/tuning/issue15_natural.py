@@ -32,7 +32,9 @@ def main() -> None:
         if "skipped" in r:
             print(r["seed"], "skipped:", r["skipped"])
             continue
-        seg = segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])
+        seg = segment_arrays(
+            r["t"], r["area"], r["speed"], r["finger_motion"], height=r.get("height")
+        )
         rows.append((r, seg))
         if a.v:
             tr = [(round(s["grasp_time"], 2), round(s["release_time"], 2)) for s in r["truth"]]
