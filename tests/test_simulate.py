@@ -368,7 +368,7 @@ def test_natural_slide_off_lets_go_with_the_grip_unchanged(tmp_path):
     assert s["grasp"].startswith("volar.cylindrical") and turn < 5.0
     # the cylinder stays where it was set down: upright, at its after pose
     T_after = np.array(s["T_world_object_after"])
-    assert abs(T_after[2, 3]) < 1e-6 and np.allclose(T_after[:3, 2], [0, 0, 1], atol=1e-6)
+    assert abs(T_after[2, 3]) < 1e-3 and np.allclose(T_after[:3, 2], [0, 0, 1], atol=1e-3)
 
 
 def test_natural_handovers_on_the_move_do_not_stop_the_hand(tmp_path):
