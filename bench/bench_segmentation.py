@@ -1,13 +1,15 @@
 """Benchmark: segmentation and repetition on a 10-minute 100 Hz synthetic recording.
 
 Run: .venv/bin/python bench/bench_segmentation.py
-     .venv/bin/python bench/bench_segmentation.py --natural 2400000-2400049 --work /tmp/issue15/eval
+     .venv/bin/python bench/bench_segmentation.py --natural 4500000-4500049 --work /tmp/issue15/eval
 
 ``--natural`` runs issue 15's suite instead: the simulator's "natural" scenario (people's
 variations: aperture peaks at 50-80 % of the reach, releases into the next reach, partial
 openings, regrasps in place, turns on the table, handovers, grasps and releases without a stop,
-the hand resting on an object, 25-30 Hz keypoint input with dropouts, hand sizes and tempi),
-simulated once and cached in ``--work``. Evaluation seeds are 2400000+; tuning seeds 2500000+
+the hand resting on an object, 25-30 Hz keypoint input with dropouts, hand sizes and tempi,
+releases by sliding off a cylinder with the grip unchanged, handovers on the move), simulated
+once and cached in ``--work``. Evaluation seeds are 4500000+ (2400000+ and 3100000+ before the
+slide-off and the moving handovers, now development); tuning seeds 2500000+
 (tools/tuning/issue15_natural.py).
 
 The recording comes from the synthetic task generator of tests/test_segmentation.py (minimum-jerk

@@ -1,6 +1,7 @@
 """Tuning scratch for issue 15: simulate "natural" recordings once, cache their profiles, and
-segment them (tuning seeds 2500000+ only; the evaluation seeds 2400000+ belong to
-bench/bench_segmentation.py --natural and are never looked at here).
+segment them (tuning seeds 2500000-2599999 only; evaluation seeds belong to
+bench/bench_segmentation.py --natural: 4500000+ since the slide-off and the handovers on the
+move were added, 2400000+ and 3100000+ before, now development seeds).
 
 Run: PYTHONPATH=src .venv/bin/python tools/tuning/issue15_natural.py --seeds 2500000-2500019 [-v]
 """
@@ -24,8 +25,8 @@ def main() -> None:
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     lo, hi = (int(x) for x in a.seeds.split("-"))
-    if lo < 2500000:
-        raise SystemExit("tuning seeds are 2500000+ (2400000+ are the evaluation's)")
+    if not 2500000 <= lo <= hi < 2600000:
+        raise SystemExit("tuning seeds are 2500000-2599999 (4500000+ are the evaluation's)")
     recs = natural_profiles(range(lo, hi + 1), pathlib.Path(a.work))
     rows = []
     for r in recs:
