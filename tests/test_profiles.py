@@ -93,7 +93,19 @@ def test_finger_motion_of_opening_hand():
 def test_all_nan_origin_means_no_speed():
     t = np.arange(0, 1, 0.01)
     prof = compute_profiles(t, pentagon(0.04, t.size), np.full((t.size, 3), np.nan))
-    assert prof.speed is None and prof.sweep_rate is None
+    assert prof.speed is None and prof.sweep_rate is None and prof.height is None
+
+
+def test_height_is_the_hand_origins_world_z():
+    # A hand rising at 0.1 m/s from 5 cm (SG order 2 reproduces a line exactly), with a missing
+    # origin sample filled in between; the caller's array is not modified.
+    t = np.arange(0, 2, 0.01)
+    origin = np.stack([0.2 * t, np.zeros_like(t), 0.05 + 0.1 * t], axis=1)
+    origin[50] = np.nan
+    keep = origin.copy()
+    prof = compute_profiles(t, origin[:, None, :] + pentagon(0.04, t.size), origin)
+    np.testing.assert_allclose(prof.height, 0.05 + 0.1 * t, atol=1e-9)
+    np.testing.assert_array_equal(np.isnan(origin), np.isnan(keep))
 
 
 def test_missing_tips_are_interpolated_and_masked():
