@@ -1,13 +1,15 @@
 """Benchmark: segmentation and repetition on a 10-minute 100 Hz synthetic recording.
 
 Run: .venv/bin/python bench/bench_segmentation.py
-     .venv/bin/python bench/bench_segmentation.py --natural 2400000-2400049 --work /tmp/issue15/eval
+     .venv/bin/python bench/bench_segmentation.py --natural 4500000-4500049 --work /tmp/issue15/eval
 
 ``--natural`` runs issue 15's suite instead: the simulator's "natural" scenario (people's
 variations: aperture peaks at 50-80 % of the reach, releases into the next reach, partial
 openings, regrasps in place, turns on the table, handovers, grasps and releases without a stop,
-the hand resting on an object, 25-30 Hz keypoint input with dropouts, hand sizes and tempi),
-simulated once and cached in ``--work``. Evaluation seeds are 2400000+; tuning seeds 2500000+
+the hand resting on an object, 25-30 Hz keypoint input with dropouts, hand sizes and tempi,
+releases by sliding off a cylinder with the grip unchanged, handovers on the move), simulated
+once and cached in ``--work``. Evaluation seeds are 4500000+ (2400000+ and 3100000+ before the
+slide-off and the moving handovers, now development); tuning seeds 2500000+
 (tools/tuning/issue15_natural.py).
 
 The recording comes from the synthetic task generator of tests/test_segmentation.py (minimum-jerk
@@ -80,6 +82,7 @@ def save_profiles(bundle: Path, cache: Path, **extra) -> None:
         t=p.t,
         area=p.area,
         speed=np.zeros(0) if p.speed is None else p.speed,
+        height=np.zeros(0) if p.height is None else p.height,
         finger_motion=p.finger_motion,
         truth=json.dumps(rec.truth),
         **extra,
@@ -116,6 +119,7 @@ def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
             out.append({"seed": seed, "skipped": str(d["skipped"])})
             continue
         truth = json.loads(str(d["truth"]))
+        height = d["height"] if "height" in d and d["height"].size else None
         out.append(
             {
                 "seed": seed,
@@ -123,6 +127,7 @@ def suite_profiles(items, work: Path, *, verbose: bool = False) -> list[dict]:
                 "area": d["area"],
                 "speed": d["speed"] if d["speed"].size else None,
                 "finger_motion": d["finger_motion"],
+                "height": height,
                 "truth": truth["subtasks"],
                 "description": truth["description"],
                 "input": truth.get("input", "glove"),
@@ -193,14 +198,14 @@ def natural_suite(seeds, work: Path, *, simulate_only: bool = False) -> None:
     rows, t_seg = [], []
     for r in recs:
         t0 = time.perf_counter()
-        seg = segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])
+        seg = segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"], height=r["height"])
         t_seg.append(time.perf_counter() - t0)
         rows.append((r, seg))
     print(score_natural(rows))
     print(f"segment_arrays: median {np.median(t_seg) * 1e3:.1f} ms per recording")
     kinds = {}
     for r, seg in rows:
-        for kind in ("turn", "regrasp", "keypoints"):
+        for kind in ("turn", "regrasp", "keypoints", "slide-off", "on the move"):
             if kind in r["description"] or r["input"] == kind:
                 kinds.setdefault(kind, []).append((r, seg))
     for kind, sub in sorted(kinds.items()):
@@ -236,7 +241,13 @@ def main():
         work.mkdir(parents=True, exist_ok=True)
         recs = [r for r in suite_profiles(items, work, verbose=True) if "skipped" not in r]
         rows = [
-            (r, segment_arrays(r["t"], r["area"], r["speed"], r["finger_motion"])) for r in recs
+            (
+                r,
+                segment_arrays(
+                    r["t"], r["area"], r["speed"], r["finger_motion"], height=r["height"]
+                ),
+            )
+            for r in recs
         ]
         print(f"mixed suite, seeds {args.mixed}-{args.mixed + args.n - 1} (segmentation only)")
         print(score_natural(rows))
