@@ -31,7 +31,7 @@ from grasptrace.robot import (
 )
 from grasptrace.surface import OrientedPoints, oriented_points_from_mesh
 from grasptrace.taxonomy import LEAVES
-from grasptrace.transforms import apply_transform, make_transform, rot_z
+from grasptrace.transforms import apply_transform, make_transform, rot_x, rot_z
 
 MU = 0.5
 TABLE = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(0, bool), 0.0, np.eye(4))
@@ -417,3 +417,97 @@ def test_a_hook_under_a_handle_is_squeezed_across_the_handle_with_a_pad_in_the_g
     lower = corners[np.argmin(corners[:2, :, 2].mean(axis=1))]
     assert lower[:, 2].min() > 0.05  # in the gap, above the body
     assert g.force_closure
+
+
+# --------------------------------------------------------------------------- contact normals
+
+
+def _pinch(p_thumb, p_index, n_thumb, n_index):
+    web = web_of(contact("thumb_dist", p_thumb, n_thumb), contact("index_dist", p_index, n_index))
+    vf = fingers_of((("thumb",), -np.asarray(n_thumb, float)),
+                    (("index",), -np.asarray(n_index, float)))  # fmt: skip
+    return web, vf
+
+
+def test_a_square_stick_squeezed_across_its_diagonal_rests_on_two_edges_force_closure():
+    # A 25 x 25 mm stick turned 45 degrees about its length: the pads closing along its
+    # diagonal stop on two opposite edges. An edge on a flat pad shares the pad's tangent
+    # plane: the contact normals are the pads' (along the closing axis), the line between
+    # the edges runs along them, and the grasp is force closure. The sampled faces' normals
+    # beside each edge are 45 degrees off that line, outside the 26.6-degree cone: taken as
+    # the contact normals they would call it not force closure.
+    a = 0.025
+    R = rot_x(math.pi / 4)[:3, :3]
+    T = make_transform(R, [0.0, 0.0, 0.1])  # held in the air (no table)
+    model = oriented_points_from_mesh(trimesh.creation.box((0.10, a, a)))
+    half_diag = a / math.sqrt(2)
+    web, vf = _pinch([0, -half_diag, 0.1], [0, half_diag, 0.1], [0, -1, 0], [0, 1, 0])
+    (g,) = robot_grasps("nonvolar.composite.prismatic_pinch", web, vf, model, T, None,
+                        grippers=("parallel_jaw",), approach_W=np.array([0, 0, -1.0]))  # fmt: skip
+    assert g.made, g
+    # the samples nearest each edge lie up to about a spacing along a face from it, a little
+    # lower: the width between them is the diagonal less up to twice that times sin 45
+    width = g.opening_m - 2 * RobotConfig().clearance
+    assert 2 * half_diag - 2 * model.spacing * math.sin(math.pi / 4) <= width <= 2 * half_diag
+    y = g.closing_axis_object
+    np.testing.assert_allclose(np.abs(R @ y), [0, 1, 0], atol=1e-9)
+    # the contact normals are the pads' face normals, +-y of G
+    np.testing.assert_allclose(g.normals_object, [y, -y], atol=1e-12)
+    # the object's samples in the patches are on the faces meeting at the edges: 45 degrees
+    n_faces = np.abs(model.normals @ y)
+    assert np.isclose(n_faces.max(), math.cos(math.pi / 4), atol=1e-9)
+    assert g.force_closure and g.epsilon > 0
+    # each contact lies on its edge: |y| = half the diagonal, |z| (across the edge) ~ 0
+    local = (g.contacts_object - g.T_object_gripper[:3, 3]) @ g.T_object_gripper[:3, :3]
+    np.testing.assert_allclose(np.abs(local[:, 1]), g.opening_m / 2, atol=0.0015)
+    np.testing.assert_allclose(local[:, 2], 0.0, atol=model.spacing)
+
+
+def wedge_model(alpha: float, height=0.06, top=0.039, length=0.03) -> OrientedPoints:
+    """A wedge-shaped prism along x standing on z = 0: faces at alpha from the vertical."""
+    b = height * math.tan(alpha)  # half-width at the base; 0 at the (cut off) apex height
+    ht = b * (1 - top / height)
+    ys = [(-b, 0.0), (b, 0.0), (ht, top), (-ht, top)]
+    v = np.array([[x, y, z] for x in (-length / 2, length / 2) for y, z in ys])
+    return oriented_points_from_mesh(trimesh.convex.convex_hull(v))
+
+
+@pytest.mark.parametrize(("alpha_deg", "closure"), [(15.0, True), (35.0, False)])
+def test_a_wedge_squeezed_across_its_slanted_faces_holds_only_within_the_friction_cone(
+    alpha_deg, closure
+):
+    # The parallel pads meet a wedge's slanted faces with their lower edges (the faces run on,
+    # widening, below the footprints): the contact normals are the faces', tilted alpha from
+    # the closing axis, and the squeeze holds only if alpha < atan(0.5) = 26.6 degrees.
+    alpha = math.radians(alpha_deg)
+    height, zc = 0.06, 0.024
+    model = wedge_model(alpha, height)
+    T = np.eye(4)
+    hw = height * math.tan(alpha) * (1 - zc / height)
+    n = np.array([0.0, math.cos(alpha), math.sin(alpha)])
+    web, vf = _pinch([0, -hw, zc], [0, hw, zc], n * [1, -1, 1], n)
+    (g,) = robot_grasps("nonvolar.fingertip.prismatic.2", web, vf, model, T, TABLE,
+                        grippers=("parallel_jaw",), approach_W=np.array([0, 0, -1.0]))  # fmt: skip
+    assert g.made, g
+    y = g.closing_axis_object
+    np.testing.assert_allclose(np.abs(y), [0, 1, 0], atol=1e-9)
+    # the contact normals are the slanted faces' own, alpha from the closing axis
+    np.testing.assert_allclose(np.degrees(np.arccos(np.abs(g.normals_object @ y))), alpha_deg,
+                               atol=1e-6)  # fmt: skip
+    assert g.force_closure is closure
+    assert (g.epsilon > 0) is closure
+
+
+def test_a_box_squeezed_across_parallel_faces_has_the_faces_normals():
+    # face on face: the pad's normal and the object's agree
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web, vf = pinch_on_box(T)
+    (g,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
+    np.testing.assert_allclose(g.normals_object, [[0, -1, 0], [0, 1, 0]], atol=1e-12)
+    assert g.force_closure
+
+
+def test_robot_config_checks_the_edge_ring():
+    with pytest.raises(ConfigError, match="edge_ring"):
+        RobotConfig(edge_ring=-1.0)

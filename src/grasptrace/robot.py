@@ -22,12 +22,17 @@ every box above the table plane, every pad face within 3 mm of the object.
 Quality (§8): friction 0.5; the antipodal test for two contacts; the Ferrari–Canny ε of the
 contacts' 8-sided friction-cone wrenches (torques over the bounding-sphere radius) from
 scipy's ConvexHull, 0 when not force closure. A pad's contact is the patch of object points
-on its face: the contact point is the patch's centroid. For ε with two pads each patch counts
-as its two ends along its longer extent on the face, at least ``RobotConfig.min_patch_half``
-from the centroid [ours: rubber pads deform into a patch of a few millimetres, a soft contact
-that resists twisting about the closing axis, which two hard point contacts cannot]; with
-three pads the centroids are point contacts (three non-collinear contacts with friction need
-no twist resistance).
+on its face: the contact point is the patch's centroid. Its normal is the pad face's normal
+when the pad's face rests on the object (an edge, a vertex, a curved surface or a parallel
+face touching it: the pad's face is their shared tangent plane), and the object's own (the
+patch's mean normal) only when the pad's edge presses into a slanted face that rises on
+beyond the footprint (:func:`_contact_normals`) [contact mechanics of a flat face on a body;
+the sampled normals beside an edge belong to the faces meeting there, not to the contact].
+For ε with two pads each patch counts as its two ends along its longer extent on the face, at
+least ``RobotConfig.min_patch_half`` from the centroid [ours: rubber pads deform into a patch
+of a few millimetres, a soft contact that resists twisting about the closing axis, which two
+hard point contacts cannot]; with three pads the centroids are point contacts (three
+non-collinear contacts with friction need no twist resistance).
 """
 
 from __future__ import annotations
@@ -158,6 +163,10 @@ def _box_layout(spec: GripperSpec, opening) -> tuple[np.ndarray, np.ndarray, tup
 #: Distances of the origin to the wrench hull's facets below this are rounding, not a margin
 #: (the wrenches are of order 1; Qhull works to about 1e-15 of that).
 _HULL_TOL = 1e-9
+
+#: A point higher than the pad's stopping point by less than this is level with it (rounding
+#: of the sampled surface's coordinates, m).
+_RISE_TOL = 1e-6
 
 _CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
 
@@ -381,6 +390,13 @@ class RobotConfig:
         symmetry off aside)]. The pads stand this far off the localized surface before they
         close, the palm and the pads' sides keep this far from it; the face gaps include it,
         and the opening is the object's width plus twice this.
+    edge_ring : float
+        How far around a pad's stopping point the object's surface is looked at to tell a
+        pad's face resting on the object (the surface falls away there: the contact normal is
+        the pad's) from the pad's edge pressing into a slanted face (the surface rises on past
+        the footprint: the object's normal), in units of the model's sample spacing [ours: 2,
+        so that a face running on past the footprint has a sample there (Poisson-disk samples
+        leave gaps up to about twice their spacing)].
     chunk : int
         Candidates evaluated together; the search stops after the first chunk holding a
         force-closure grasp (speed only, same answer).
@@ -401,11 +417,12 @@ class RobotConfig:
     max_axis_tilt_deg: float = 60.0
     max_quality_trials: int = 3
     clearance: float = 0.001
+    edge_ring: float = 2.0
     chunk: int = 12
 
     def __post_init__(self) -> None:
         for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
-                     "patch_band", "clearance"):  # fmt: skip
+                     "patch_band", "clearance", "edge_ring"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"RobotConfig.{name}: expected a finite value >= 0, found {v!r}")
@@ -433,7 +450,9 @@ class RobotGrasp:
     contacts_object : (k, 3) float
         Pad contact points (their patches' centroids) in O, m; one per pad.
     normals_object : (k, 3) float
-        Outward object normals at them.
+        Outward contact normals at them: the pad face's normal (along the closing axis) where
+        the pad's face rests on the object, the object's where the pad's edge presses into a
+        slanted face.
     closing_axis_object : (3,) float
         +y of G in O.
     approach_object : (3,) float
@@ -682,6 +701,68 @@ def _run_end(values: np.ndarray, start: float, gap: float, direction: int) -> fl
     return start + direction * max(float(end), 0.0)
 
 
+def _contact_normals(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n,
+                     ring: float) -> np.ndarray:  # fmt: skip
+    """The contact normal under each flat pad (contact mechanics of a flat face on a body).
+
+    A pad stops on the object's highest point (toward the pad) inside its footprint. Unless
+    the object's surface rises on toward the pad beyond the footprint's edge, that point is
+    a vertex, an edge, a tangent point of a curved surface or a face parallel to the pad, and
+    the pad's face is the tangent plane the two share: the contact normal is the pad face's
+    normal, whatever the sampled object normals there (they belong to the faces meeting at
+    the edge, or to a sample beside the tangent point). When a slanted face runs on past the
+    footprint's edge, rising toward the pad, the pad's edge presses into that face and the
+    normal is the object's, the mean of the patch's normals.
+
+    The face "rises on" when some sample within ``ring`` of the highest one lies outside the
+    footprint, higher, on a face whose uphill direction (where it comes nearer the pad:
+    minus the tangential part of its outward normal) points out across the footprint's edge
+    it lies beyond. Samples beyond the footprint along a level edge or on a face falling
+    away from an edge do not count, so the few-millimetre scatter of the samples about an
+    edge does not turn an edge contact into a face contact.
+
+    Parameters
+    ----------
+    lg, ng : (g, m, 3) float
+        The object points in reach and their outward unit normals, in each candidate's
+        (shifted) G, m.
+    lfoot : (g, mc, 3) float
+        The column points (the pads' footprints), same frames, m.
+    inner : (g, k, mc) bool
+        Column points inside pad k's footprint on the near side of where it started.
+    start : (g, k) float
+        y where each pad started closing, m (shifted G).
+    side : (k,) int
+        +1 / -1 per pad.
+    px, hx, hz : (k,) float
+        Each (grown) pad footprint's x centre and half extents along x and z, m.
+    mean_n : (g, k, 3) float
+        Unit mean object normal of each pad's patch (G).
+    ring : float
+        How far around the highest point the surface is looked at, m.
+
+    Returns
+    -------
+    (g, k, 3) float
+        Unit outward contact normals in G.
+    """
+    s = side[None, :, None]
+    h = np.where(inner, s * lfoot[:, None, :, 1], -np.inf)  # (g, k, mc)
+    top = np.take_along_axis(lfoot[:, None], h.argmax(axis=2)[..., None, None], axis=2)[:, :, 0]
+    x, y, z = lg[:, None, :, 0], lg[:, None, :, 1], lg[:, None, :, 2]  # (g, 1, m)
+    near = np.hypot(x - top[..., 0:1], z - top[..., 2:3]) <= ring
+    higher = (s * (y - top[..., 1:2]) > _RISE_TOL) & (s * (y - start[..., None]) <= 0.0)
+    # How far beyond the footprint's edges a point lies (signed: outward), per pad.
+    dx = x - px[None, :, None]
+    ex = np.sign(dx) * np.maximum(np.abs(dx) - hx[None, :, None], 0.0)
+    ez = np.sign(z) * np.maximum(np.abs(z) - hz[None, :, None], 0.0)
+    # The uphill direction of the point's face is minus its normal's tangential part.
+    uphill_out = (ex * -ng[:, None, :, 0] + ez * -ng[:, None, :, 2]) > 0.0
+    rises = (near & higher & uphill_out).any(axis=2)
+    pad_n = s * np.array([0.0, 1.0, 0.0])
+    return np.where(rises[..., None], mean_n, np.broadcast_to(pad_n, mean_n.shape))
+
+
 def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, table_plane,
               config: RobotConfig):  # fmt: skip
     """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure.
@@ -836,8 +917,11 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         # normals summed in O (one matrix product), then turned into each candidate's G
         nsum = np.einsum("gji,gkj->gki", R_all[good], selw @ Nc)
         nlen = np.linalg.norm(nsum, axis=-1, keepdims=True)
-        toward = -side[None, :, None] * np.array([0.0, 1.0, 0.0])
-        nrm_G = np.where(nlen > 1e-9, nsum / np.where(nlen > 1e-9, nlen, 1.0), toward)
+        pad_n = side[None, :, None] * np.array([0.0, 1.0, 0.0])  # the pad face's normal
+        mean_n = np.where(nlen > 1e-9, nsum / np.where(nlen > 1e-9, nlen, 1.0), pad_n)
+        nrm_G = _contact_normals(lg[ok], N @ R_all[good], lgood, inner[good],
+                                 start[good] - shift[good][:, None], side, px, hx, hz, mean_n,
+                                 config.edge_ring * float(model.spacing))  # fmt: skip
 
         def result(j, closure, eps, good=good, cen_G=cen_G, nrm_G=nrm_G):
             c = int(good[j])
