@@ -4,6 +4,9 @@ Run:  PYTHONPATH=src .venv/bin/python tools/tuning/robot_dev.py --work DIR --cac
 The first run analyzes every bundle in DIR and pickles the arguments robot_grasps received
 (with the truth needed to judge them); later runs re-make the robot grasps from the pickle
 with the current robot.py and print bench/bench_robot.py's summary. Tuning seeds only.
+``--rows`` prints every moved subtask's outcome, ``--why`` the antipodal test's angles of every
+made two-pad grasp that is not force closure (and whether each contact normal is the pad's
+face normal or the object's), ``--set FIELD=VALUE`` overrides a RobotConfig field.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ import pathlib
 import pickle
 import sys
 import time
+
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "bench"))
 import bench_robot as B  # noqa: E402
@@ -44,11 +49,29 @@ def capture(work: pathlib.Path) -> list:
     return out
 
 
+def why(g, config) -> str:
+    """Why a two-pad grasp fails the antipodal test, in the gripper's frame."""
+    R, o = g.T_object_gripper[:3, :3], g.T_object_gripper[:3, 3]
+    c, n = (g.contacts_object - o) @ R, g.normals_object @ R
+    d = (c[1] - c[0]) / np.linalg.norm(c[1] - c[0])
+    ang = np.degrees(np.arccos(np.clip([-d @ n[0], d @ n[1]], -1, 1)))
+    src = ["pad" if abs(abs(v[1]) - 1) < 1e-9 else "object" for v in n]
+    return (
+        f"{g.gripper[:5]} line to normals {ang[0]:.1f}° ({src[0]}), {ang[1]:.1f}° ({src[1]})"
+        f" > {np.degrees(np.arctan(config.friction)):.1f}°; contacts in G"
+        f" {np.round(1000 * c, 1).tolist()} mm; adjustment {g.adjustment}"
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--work", required=True)
     ap.add_argument("--cache", required=True)
     ap.add_argument("--rows", action="store_true", help="print every moved subtask's outcome")
+    ap.add_argument("--why", action="store_true",
+                    help="for each made two-pad grasp that is not force closure: the angles"
+                    " of the contacts' line to each contact normal, and where each normal"
+                    " comes from (the pad's face or the object's)")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a RobotConfig field (a float) for this run")  # fmt: skip
     args = ap.parse_args()
@@ -65,6 +88,10 @@ def main() -> int:
             t0, w0 = time.process_time(), time.perf_counter()
             made.append(robot.robot_grasps(*a, **{**k, "config": robot.RobotConfig(**overrides)}))
             times.append((time.process_time() - t0, time.perf_counter() - w0))
+        if args.why:
+            for g in (g for gs in made for g in gs):
+                if g.made and len(g.contacts_object) == 2 and not g.force_closure:
+                    print(f"{item['path'].name[6:]:52s} {why(g, robot.RobotConfig(**overrides))}")
         it = iter(made)
         subtasks = []
         for gt, T, name in item["subtasks"]:
