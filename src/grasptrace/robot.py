@@ -882,9 +882,28 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     slot = np.full(AX.size, -1)
     slot[idx] = np.arange(idx.size)
 
+    def two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G) -> float:
+        """ε of two pads, each patch as the two ends of its longer extent on the face (at
+        least min_patch_half from the centroid): a soft contact resisting twist."""
+        c = int(good[j])
+        Rg, og = R_all[c], origin_all[c]
+        patch = []
+        for k in range(2):
+            q = lgood[j][sel[j, k]]
+            ext = 0.5 * np.ptp(q, axis=0) if q.size else np.zeros(3)
+            axis = 0 if ext[0] >= ext[2] else 2
+            off = np.zeros(3)
+            off[axis] = max(float(ext[axis]), config.min_patch_half)
+            patch.append(cen_G[j, k] + np.array([off, -off]))
+        return ferrari_canny_epsilon(np.concatenate(patch) @ Rg.T + og,
+                                     np.repeat(nrm_G[j] @ Rg.T, 2, axis=0), centre, radius,
+                                     friction=config.friction,
+                                     edges=config.cone_edges)  # fmt: skip
+
     # Phase 2, in chunks of the candidates left: penetration into the grown boxes.
     half_grown = half + clr
     fallback = None
+    edge_grasp = None  # two pads: the first force-closure grasp with a pad on an edge
     trials_left = config.max_quality_trials
     for c_lo in range(0, cand.size, config.chunk):
         cs = cand[c_lo : c_lo + config.chunk]
@@ -934,27 +953,25 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         if len(spec.pads) == 2:
             # [ours] The first passing candidate that is antipodal (a lab wants a grasp that
             # holds), else the least change; the antipodal test is cheap for all of them.
+            # Pads resting flat on faces come before pads resting on edges: a face contact
+            # resists more (ε) and forgives a pose error that moves an edge off the pad; an
+            # edge grasp is kept only when the whole search finds no face grasp. A pad rests
+            # on a face when its patch's normals, on average, lie within the friction cone
+            # about the pad's normal (the faces meeting at an edge do not).
             anti = antipodal(cen_G[:, 0], nrm_G[:, 0], cen_G[:, 1], nrm_G[:, 1],
                              friction=config.friction)  # fmt: skip
-            if anti.any():
+            ny = (Nc @ R_all[good])[..., 1]  # (g, mc) the samples' normals along y of G
+            mean_cos = (
+                side[None, :] * np.einsum("gkm,gm->gk", selw, ny) / np.maximum(sel.sum(axis=2), 1)
+            )
+            cos_max = math.cos(math.atan(config.friction))
+            flat = anti & np.all(mean_cos >= cos_max, axis=1)
+            if flat.any():
+                j = int(np.flatnonzero(flat)[0])
+                return result(j, True, two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G))
+            if anti.any() and edge_grasp is None:
                 j = int(np.flatnonzero(anti)[0])
-                c = int(good[j])
-                Rg, og = R_all[c], origin_all[c]
-                patch = []
-                for k in range(2):
-                    # Each patch as the two ends of its longer extent on the face (at least
-                    # min_patch_half from the centroid): a soft contact resisting twist.
-                    q = lgood[j][sel[j, k]]
-                    ext = 0.5 * np.ptp(q, axis=0) if q.size else np.zeros(3)
-                    axis = 0 if ext[0] >= ext[2] else 2
-                    off = np.zeros(3)
-                    off[axis] = max(float(ext[axis]), config.min_patch_half)
-                    patch.append(cen_G[j, k] + np.array([off, -off]))
-                eps = ferrari_canny_epsilon(np.concatenate(patch) @ Rg.T + og,
-                                            np.repeat(nrm_G[j] @ Rg.T, 2, axis=0), centre,
-                                            radius, friction=config.friction,
-                                            edges=config.cone_edges)  # fmt: skip
-                return result(j, True, eps)
+                edge_grasp = result(j, True, two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G))
             if fallback is None:
                 fallback = result(0, False, 0.0)
             continue
@@ -972,6 +989,8 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         trials_left -= min(trials_left, good.size)
         if trials_left <= 0 and fallback is not None:
             break
+    if edge_grasp is not None:
+        return edge_grasp
     if fallback is not None:
         return fallback
     return _failure(spec, frame, config, table_plane, stats)
