@@ -511,3 +511,26 @@ def test_a_box_squeezed_across_parallel_faces_has_the_faces_normals():
 def test_robot_config_checks_the_edge_ring():
     with pytest.raises(ConfigError, match="edge_ring"):
         RobotConfig(edge_ring=-1.0)
+
+
+def test_pads_flat_on_faces_come_before_pads_on_edges():
+    # A box pinched at points whose line runs 20 degrees off its faces' normal: closing along
+    # that line, the pads stop on two vertical edges (antipodal with the pads' normals: the
+    # edges' line is 18.6 degrees off them, inside the cone), but tilted onto the axis the
+    # contact normals agree on they rest flat on the two faces, which holds better: that one
+    # is kept although it changes more.
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    d = 0.025 * math.tan(math.radians(20.0))
+    web, vf = _pinch([-d, -0.025, 0.04], [d, 0.025, 0.04], [0, -1, 0], [0, 1, 0])
+    (g,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]))  # fmt: skip
+    assert g.made and g.force_closure
+    assert g.adjustment["axis_tilt_deg"] == pytest.approx(20.0, abs=1e-9)
+    np.testing.assert_allclose(g.closing_axis_object, [0, -1, 0], atol=1e-9)
+    np.testing.assert_allclose(g.normals_object, [[0, -1, 0], [0, 1, 0]], atol=1e-12)
+    # the edge grasp at no tilt is antipodal too, with less resistance
+    (e,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]),
+                        config=RobotConfig(axis_tilts=(0.0,)))  # fmt: skip
+    assert e.made and e.force_closure and e.adjustment["axis_tilt_deg"] == 0.0
+    assert e.epsilon < g.epsilon
