@@ -290,6 +290,23 @@ def test_hold_bias_is_the_error_over_each_grasp_faded_in_and_out():
         hold_bias(t, np.array([[2.0, 4.0]]), v)
 
 
+def test_hold_bias_by_distance_fades_with_the_sensor_s_distance_from_the_grasp():
+    t = np.linspace(0.0, 10.0, 1001)
+    x = np.where(t < 1.5, 0.1 * (1.5 - t), 0.0)  # arrives at 1.5 s, still until the grasp
+    x = np.where(t > 4.0, 0.1 * (t - 4.0), x)  # leaves at the release
+    p = np.stack([x, np.zeros_like(t), np.zeros_like(t)], axis=1)
+    v = np.array([[0.1, 0.0, 0.0]])
+    b = hold_bias(t, np.array([[2.0, 4.0]]), v, positions_W=p, ramp_m=0.08)
+    # at the grasp position already before the grasp: the grasp's error
+    np.testing.assert_allclose(b[(t >= 1.5) & (t <= 4.0)], np.tile(v[0], (251, 1)), atol=1e-12)
+    # 2 cm away: smoothstep(1 - 2/8) = 0.84375, before and after
+    for tq in (1.3, 4.2):
+        np.testing.assert_allclose(b[np.searchsorted(t, tq)], 0.84375 * v[0], atol=1e-9)
+    assert np.all(b[(t <= 0.69) | (t >= 4.81)] == 0.0)  # 8 cm and farther
+    with pytest.raises(GrasptraceError):
+        hold_bias(t, np.array([[2.0, 4.0]]), v, positions_W=p)
+
+
 def _hand_touching_a_table():
     from grasptrace.hand import HandModel, segments_from_glove
 

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from grasptrace import hand
-from grasptrace.errors import ConfigError
+from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.proximity import one_frame_inputs
 from grasptrace.reorientation import Reorientation
 from grasptrace.transforms import make_transform
@@ -243,13 +243,54 @@ class _Geometry:
 
 def _energy(D: np.ndarray, W: np.ndarray, weights: np.ndarray, config: CorrectionConfig):
     """E(w) of the module docstring for distances D (k, 16) at rotation vectors W (k, 3)."""
+    return _frame_energy(D, weights, config) + _prior(W, config)
+
+
+def _frame_energy(D: np.ndarray, weights: np.ndarray, config: CorrectionConfig) -> np.ndarray:
+    """(k,) contact and penetration terms of one frame for distances D (k, 16)."""
     c = config.contact_radius
     finite = np.isfinite(D)
     Df = np.where(finite, D, c)
     contact = np.sum(weights * (np.clip(Df, 0.0, c) / c) ** 2, axis=1)
     pen = np.sum((np.maximum(-Df, 0.0) / config.penetration_scale) ** 2, axis=1)
-    prior = np.sum(W * W, axis=1) / np.radians(config.prior_deg) ** 2
-    return contact + pen + prior
+    return contact + pen
+
+
+def _prior(W: np.ndarray, config: CorrectionConfig) -> np.ndarray:
+    """(k,) the prior on the tracker error's size at rotation vectors W (k, 3), rad."""
+    return np.sum(W * W, axis=1) / np.radians(config.prior_deg) ** 2
+
+
+class _Evidence:
+    """Every frame the one correction must explain, with its weights.
+
+    ``frames`` holds (geometry, contact weights (16,), scale): the grasp frame and the hold's
+    other finger configurations (contact and penetration, scale ``1 / n``: each is a
+    measurement of the same contact relation, so together they count as one frame); the
+    approach frames (penetration only, scale 1: each is a pose the true hand really passed
+    through without entering the object).
+    """
+
+    def __init__(self, geo, w, hold_geos, approach_geos, config: CorrectionConfig) -> None:
+        n = 1 + len(hold_geos)
+        zero = np.zeros(16)
+        self.frames = [(g, w, 1.0 / n) for g in [geo, *hold_geos]]
+        self.frames += [(g, zero, 1.0) for g in approach_geos]
+        self.config = config
+
+    def energy(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k,) energy at the rotation vectors W (k, 3); (k, 16) distances of the grasp frame."""
+        clip = self.config.contact_radius
+        E = _prior(W, self.config)
+        D0 = None
+        for geo, w, scale in self.frames:
+            # penetration-only frames need the points within reach of the surface alone
+            band = clip if w.any() or D0 is None else 0.0
+            D = geo.distances(W, geo.pools(W, band), clip if band > 0 else 1e-6)
+            if D0 is None:
+                D0 = D
+            E = E + scale * _frame_energy(D, w, self.config)
+        return E, D0
 
 
 def estimate_correction(
@@ -260,6 +301,8 @@ def estimate_correction(
     config: CorrectionConfig = CorrectionConfig(),
     weights: np.ndarray | None = None,
     touched: bool = True,
+    hold=None,
+    approach=None,
 ):
     """Estimate the tracker's orientation error at a grasp (see the module docstring).
 
@@ -279,6 +322,17 @@ def estimate_correction(
         [ours: a hand that did not move the object may have hovered over it, and drawing its
         digits onto it made grasps of a hovering hand; only the penetration and the prior
         then decide].
+    hold : grasptrace.hand.HandSegments, optional
+        The hand's finger configurations at other frames of the hold (n frames), each placed
+        at the grasp frame's measured hand pose (so rotating about ``pivot_W``): the object is
+        rigid in the hand, so the one correction must fit them too (contact and penetration,
+        the frames averaged with the grasp frame).
+    approach : (grasptrace.hand.HandSegments, (n, 3) float), optional
+        Measured hands (n frames, W) before the grasp and their pivots, m: the object stood
+        still at its localized pose then and the true hand did not enter it, so the same
+        correction, applied about each frame's pivot, must not make them penetrate
+        (penetration only) [ours: a magnetic tracker's error is a smooth function of the
+        sensor's position, so on the last centimetres of the approach it is the grasp's].
 
     Returns
     -------
@@ -296,6 +350,28 @@ def estimate_correction(
     w = np.asarray(hand.SEGMENT_WEIGHTS if weights is None else weights, dtype=float)
     if not touched:
         w = np.zeros(16)
+    hold_geos = []
+    if hold is not None:
+        hold_geos = [
+            _Geometry(hold.frame(i), pivot_W, object_points_W)
+            for i in range(hold.n)  # a few frames of the hold
+            if hold.valid[i].any()
+        ]
+    approach_geos = []
+    if approach is not None:
+        a_seg, a_piv = approach
+        a_piv = np.asarray(a_piv, dtype=float).reshape(-1, 3)
+        if a_piv.shape[0] != a_seg.n:
+            raise GrasptraceError(
+                f"estimate_correction: expected one approach pivot per frame ({a_seg.n}), "
+                f"found {a_piv.shape[0]}"
+            )
+        approach_geos = [
+            _Geometry(a_seg.frame(i), a_piv[i], object_points_W)
+            for i in range(a_seg.n)  # a few frames of the approach
+            if a_seg.valid[i].any() and np.isfinite(a_piv[i]).all()
+        ]
+    evidence = _Evidence(geo, w, hold_geos, approach_geos, config)
     warnings: list[str] = []
     if not geo.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")
@@ -305,11 +381,8 @@ def estimate_correction(
             "segments without geometry (missing keypoints) were left out of the estimate: "
             + missing
         )
-    clip = config.contact_radius
     W = rotation_grid(config.coarse_step_deg, config.max_deg)
-    pools = geo.pools(W, clip)
-    D = geo.distances(W, pools, clip)
-    E = _energy(D, W, w, config)
+    E, D = evidence.energy(W)
     n_eval = len(W)
     n_feasible = int(np.sum(np.max(np.maximum(-np.where(np.isfinite(D), D, 0), 0), axis=1)
                             <= config.max_penetration))  # fmt: skip
@@ -330,8 +403,7 @@ def estimate_correction(
             st = max(st / 3.0, config.fine_step_deg)
             Wl = rotation_grid(st, 1.5 * 3.0 * st, centre=centre)
             Wl = Wl[np.linalg.norm(Wl, axis=1) <= np.radians(config.max_deg) + 1e-12]
-            pl = geo.pools(Wl, clip)
-            El = _energy(geo.distances(Wl, pl, clip), Wl, w, config)
+            El, _ = evidence.energy(Wl)
             n_eval += len(Wl)
             j = int(np.argmin(El))
             centre = Wl[j]

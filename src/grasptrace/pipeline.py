@@ -117,9 +117,9 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         if loc is not None:
             g = grasp_at_frame(
                 track, st.grasp_frame_index, world_points(scene.models[loc.name], loc.T_W_O),
-                touched=loc.touched, subject=f"subtask {st.index}", object_name=loc.name,
-                config=config.grasp, search=config.search, fingers=config.fingers,
-                taxonomy=config.taxonomy,
+                end=st.release_index, touched=loc.touched, subject=f"subtask {st.index}",
+                object_name=loc.name, config=config.grasp, search=config.search,
+                fingers=config.fingers, taxonomy=config.taxonomy,
             )  # fmt: skip
             sw += g.warnings
         lap("grasp")

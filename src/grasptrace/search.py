@@ -665,6 +665,9 @@ def reorient(
     object_points_W: np.ndarray,
     config: SearchConfig = SearchConfig(),
     touched: bool = False,
+    *,
+    hold=None,
+    approach=None,
 ) -> Reorientation:
     """Re-orient the measured hand about the pivot so that it does not penetrate the object.
 
@@ -681,6 +684,10 @@ def reorient(
         The hand is known to touch the object (it moved with the hand): when no segment is
         within ``cost_radius`` in the measured pose, the segments within ``cost_radius`` of the
         nearest one enter the cost instead [ours].
+    hold, approach : optional
+        More frames of the grasp for ``reorient = "estimate"`` (see
+        :func:`grasptrace.correction.estimate_correction`); the paper's search uses the one
+        frame and ignores them.
 
     Returns
     -------
@@ -695,7 +702,7 @@ def reorient(
         # [ours] Estimate the tracker's error instead of searching (grasptrace.correction).
         return estimate_correction(
             segments, pivot_W, object_points_W, config=config.correction,
-            weights=config.weight_array, touched=touched,
+            weights=config.weight_array, touched=touched, hold=hold, approach=approach,
         )  # fmt: skip
     prob = _Problem(segments, pivot_W, object_points_W, config)
     d0, arg0, S, warnings, stop = _prologue(prob, touched)

@@ -128,16 +128,10 @@ class HandTrack:
         segments : HandSegments, n == 1, world frame
         pivot_W : (3,) float
         """
-        lo, hi = max(0, k - half_window), min(self.n, k + half_window + 1)
-        idx = np.arange(lo, hi)
-        idx = idx[self.frame_valid[idx]]
-        if half_window <= 0 or idx.size < 2:
+        idx = self._window(k, half_window)
+        if idx is None:
             return self.segments_at(k), self.pivot_W[k]
-        T = np.eye(4)
-        # the chordal L2 mean: the rotation nearest (Frobenius) the samples' mean matrix
-        T[:3, :3] = Rotation.from_matrix(self.T_W_Hs[idx, :3, :3]).mean().as_matrix()
-        T[:3, 3] = self.T_W_Hs[idx, :3, 3].mean(axis=0)
-        pivot = self.pivot_W[idx].mean(axis=0)
+        T, pivot = self.averaged_pose_at(k, half_window)
         if self.glove_rad is not None:
             glove = self.glove_rad[idx].mean(axis=0)[None]
             _, seg = segments_from_glove(glove, T[None], self.model)
@@ -148,6 +142,30 @@ class HandTrack:
             kp = np.where(seen > 0, np.nansum(kp_win, axis=0) / np.maximum(seen, 1), np.nan)[None]
             seg = segments_from_keypoints(kp, T[None], self.model)
         return seg, pivot
+
+    def _window(self, k: int, half_window: int) -> np.ndarray | None:
+        """The valid frames k ± half_window, or None when there are fewer than two."""
+        lo, hi = max(0, k - half_window), min(self.n, k + half_window + 1)
+        idx = np.arange(lo, hi)
+        idx = idx[self.frame_valid[idx]]
+        return None if half_window <= 0 or idx.size < 2 else idx
+
+    def averaged_pose_at(self, k: int, half_window: int) -> tuple[np.ndarray, np.ndarray]:
+        """The hand frame and the pivot at frame k averaged as in :meth:`averaged_at`.
+
+        Returns
+        -------
+        T_W_H : (4, 4) float
+        pivot_W : (3,) float, m
+        """
+        idx = self._window(k, half_window)
+        if idx is None:
+            return self.T_W_Hs[k].copy(), self.pivot_W[k].copy()
+        T = np.eye(4)
+        # the chordal L2 mean: the rotation nearest (Frobenius) the samples' mean matrix
+        T[:3, :3] = Rotation.from_matrix(self.T_W_Hs[idx, :3, :3]).mean().as_matrix()
+        T[:3, 3] = self.T_W_Hs[idx, :3, 3].mean(axis=0)
+        return T, self.pivot_W[idx].mean(axis=0)
 
     @functools.cached_property
     def segments(self) -> HandSegments:

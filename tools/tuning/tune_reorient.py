@@ -23,13 +23,11 @@ import time
 
 import numpy as np
 
+from grasptrace import grasp as grasp_mod
 from grasptrace import pipeline
 from grasptrace.config import Config
-from grasptrace.contacts import contact_web
-from grasptrace.fingers import virtual_fingers
+from grasptrace.grasp import GraspConfig, estimate_frames, recognize_grasp
 from grasptrace.io import load_recording
-from grasptrace.search import reorient
-from grasptrace.taxonomy import classify_grasp
 from grasptrace.transforms import transform_from_pos_quat_wxyz
 
 
@@ -38,23 +36,23 @@ def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
     if f.exists():
         return pickle.loads(f.read_bytes())
     calls: list[dict] = []
-    real_reorient, real_web = pipeline.reorient, pipeline.contact_web
+    real_reorient, real_web = grasp_mod.reorient, grasp_mod.contact_web
 
-    def spy_reorient(seg, pivot, pts, config, touched=False):
+    def spy_reorient(seg, pivot, pts, config, touched=False, **more):
         calls.append({"seg": seg, "pivot": pivot, "points": pts, "touched": touched})
-        return real_reorient(seg, pivot, pts, config, touched)
+        return real_reorient(seg, pivot, pts, config, touched, **more)
 
     def spy_web(seg, obj, tol):
         if calls and "obj" not in calls[-1]:
             calls[-1]["obj"] = obj
         return real_web(seg, obj, tol)
 
-    pipeline.reorient, pipeline.contact_web = spy_reorient, spy_web
+    grasp_mod.reorient, grasp_mod.contact_web = spy_reorient, spy_web
     try:
         rec = load_recording(bundle)
         an = pipeline.analyze(rec, Config())
     finally:
-        pipeline.reorient, pipeline.contact_web = real_reorient, real_web
+        grasp_mod.reorient, grasp_mod.contact_web = real_reorient, real_web
     truth = rec.truth
     ref = np.loadtxt(bundle / "truth" / "hand.csv", delimiter=",", skiprows=1, ndmin=2)
     true_st = truth["subtasks"]
@@ -63,7 +61,7 @@ def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
     firsts = [c for c in calls if "obj" in c]
     gi = 0
     for st in an.subtasks:
-        if "reorientation" not in st.grasp:
+        if st.grasp is None or st.grasp.reorientation is None:
             continue
         if gi >= len(firsts):
             break
@@ -73,6 +71,17 @@ def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
         if abs(true_st[j]["grasp_time"] - st.grasp_time) > 1.0:
             continue
         k = st.grasp_frame
+        end = None
+        if st.release_time is not None:
+            end = int(np.searchsorted(an.track.t, st.release_time))
+        extra = {}
+        for nh in (2, 4):
+            hold, _ = estimate_frames(an.track, k, end, GraspConfig(hold_frames=nh))
+            extra[f"hold{nh}"] = hold
+        _, appr = estimate_frames(
+            an.track, k, end, GraspConfig(approach_s=APPROACH_S, approach_radius=10.0)
+        )
+        extra["approach"] = appr
         t = float(an.track.t[k])
         i = int(np.clip(np.searchsorted(ref[:, 0], t), 0, len(ref) - 1))
         R_true = transform_from_pos_quat_wxyz(ref[i, 1:4], ref[i, 4:8])[:3, :3]
@@ -83,51 +92,67 @@ def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
                 "leaf": true_st[j]["grasp"],
                 "cls": true_st[j]["grasp_class"],
                 "E": an.track.T_W_Hs[k][:3, :3] @ R_true.T,
-                "pipeline_leaf": st.grasp.get("id"),
+                "pipeline_leaf": st.grasp_id,
                 "object_ok": st.object_name == true_st[j]["object"],
+                **extra,
             }
         )  # noqa: E501
     f.write_bytes(pickle.dumps(out))
     return out
 
 
+APPROACH_S = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4)
+
+
+def more_frames(e: dict, opts: dict):
+    """The hold and approach frames a variant asks for, from the captured ones."""
+    hold = e.get(f"hold{int(opts['hold'])}") if opts.get("hold") else None
+    appr = None
+    if opts.get("approach") and e.get("approach") is not None:
+        seg, piv = e["approach"]
+        want = [float(x) for x in str(opts["approach"]).split(",")]
+        radius = float(opts.get("aradius", 0.03))
+        keep = [
+            i
+            for i, dt in enumerate(APPROACH_S)
+            if i < seg.n and dt in want and np.linalg.norm(piv[i] - e["pivot"]) <= radius
+        ]
+        if keep:
+            appr = (grasp_mod._stack([seg.frame(i) for i in keep]), piv[keep])
+    return hold, appr
+
+
 def angle(R):
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
 
 
-def run(e: dict, config: Config):
+def run(e: dict, config: Config, opts: dict | None = None):
     t0 = time.perf_counter()
-    reo = reorient(e["seg"], e["pivot"], e["points"], config.search, e["touched"])
-    seg = e["seg"].transformed(reo.T_W_correction)
-    web = contact_web(seg, e["obj"], config.grasp.contact_tolerance)
-    label = classify_grasp(web, virtual_fingers(web, config.fingers), seg, config.taxonomy)
-    retry = config.grasp.retry_unknown_radius
-    if label.id == "unknown" and e["touched"] and retry > config.search.cost_radius:
-        reo2 = reorient(
-            e["seg"],
-            e["pivot"],
-            e["points"],
-            dataclasses.replace(config.search, cost_radius=retry),
-            e["touched"],
-        )
-        seg2 = e["seg"].transformed(reo2.T_W_correction)
-        web2 = contact_web(seg2, e["obj"], config.grasp.contact_tolerance)
-        l2 = classify_grasp(web2, virtual_fingers(web2, config.fingers), seg2, config.taxonomy)
-        if l2.id not in ("unknown", "none"):
-            reo, label = reo2, l2
+    hold, appr = more_frames(e, opts or {})
+    if not e["touched"]:
+        hold = None
+    g = recognize_grasp(
+        e["seg"], e["pivot"], e["obj"], touched=e["touched"], config=config.grasp,
+        search=config.search, fingers=config.fingers, taxonomy=config.taxonomy, hold=hold,
+        approach=appr,
+    )  # fmt: skip
     dt = time.perf_counter() - t0
-    C = reo.T_W_correction[:3, :3]
-    return label, angle(e["E"]), angle(C @ e["E"]), dt, reo
+    C = g.T_W_correction[:3, :3]
+    return g.label, angle(e["E"]), angle(C @ e["E"]), dt, g.reorientation
 
 
-def parse_variant(text: str) -> Config:
+def parse_variant(text: str) -> tuple[Config, dict]:
     parts = text.split()
     kw = {"reorient": parts[0]}
+    opts = {}
     from grasptrace.hand import SEGMENT_NAMES, SEGMENT_WEIGHTS
 
     tax = Config().taxonomy
     for p in parts[1:]:
         k, v = p.split("=")
+        if k in ("hold", "approach", "aradius"):
+            opts[k] = v
+            continue
         if k == "tie":
             tax = dataclasses.replace(tax, shape_tie_margin=float(v))
             continue
@@ -138,7 +163,7 @@ def parse_variant(text: str) -> Config:
             )
             continue
         kw[k if k in ("cost_radius",) else f"estimate_{k}"] = float(v)
-    return Config(search=dataclasses.replace(Config().search, **kw), taxonomy=tax)
+    return Config(search=dataclasses.replace(Config().search, **kw), taxonomy=tax), opts
 
 
 def main(argv=None) -> int:
@@ -155,12 +180,12 @@ def main(argv=None) -> int:
     entries = [e for b in bundles for e in capture(b, cache)]
     print(f"{len(entries)} grasps from {len(bundles)} recordings", file=sys.stderr)
     for text in args.variants.split(";"):
-        cfg = parse_variant(text)
+        cfg, opts = parse_variant(text)
         ok = cls = closer = 0
         before, after, times = [], [], []
         wrong = []
         for e in entries:
-            label, b, a, dt, reo = run(e, cfg)
+            label, b, a, dt, reo = run(e, cfg, opts)
             ok += label.id == e["leaf"]
             cls += label.grasp_class == e["cls"]
             closer += a < b

@@ -67,9 +67,14 @@ class SimulationConfig:
     # Tracker orientation error model: "metal" (random axes, fading with the distance from the
     # objects, slowly drifting: metal_bias) or "penetrating" (the paper's premise for Pass 2:
     # at every grasp an error drawn in bias_deg whose axis makes the measured hand penetrate
-    # the grasped object, present from grasp to release and fading over bias_ramp_s).
+    # the grasped object, present from grasp to release, fading with the sensor's distance
+    # from its grasp and release positions over bias_ramp_m: the error of a magnetic tracker
+    # near metal is a function of the sensor's position, so a hand that has reached the object
+    # and is still closing its fingers has the grasp's error already; bias_ramp_m = 0 fades
+    # over bias_ramp_s in time instead, the first form of this model).
     bias_model: str = "metal"
     bias_ramp_s: float = 0.5
+    bias_ramp_m: float = 0.08
     drop_fraction: Range = (0.0, 0.02)
     start_offset_s: Range = (0.0, 0.3)
     hand_length: Range = (0.17, 0.21)
@@ -1022,6 +1027,11 @@ def _penetrating_bias(build: _Build, sensor_W: np.ndarray, cfg: SimulationConfig
         rotvecs.append(rv)
     if not windows:
         return np.zeros((len(m.t), 3))
+    if cfg.bias_ramp_m > 0:
+        return hold_bias(
+            m.t, np.array(windows), np.array(rotvecs), positions_W=sensor_W,
+            ramp_m=cfg.bias_ramp_m,
+        )  # fmt: skip
     return hold_bias(m.t, np.array(windows), np.array(rotvecs), ramp_s=cfg.bias_ramp_s)
 
 

@@ -394,14 +394,20 @@ def hold_bias(
     rotvecs: np.ndarray,
     *,
     ramp_s: float = 0.5,
+    positions_W: np.ndarray | None = None,
+    ramp_m: float | None = None,
 ) -> np.ndarray:
     """A tracker error present over each grasp, fading in before it and out after it.
 
     The metal of a grasped object (or the field distortion near it) acts on the sensor while
     the hand is at the object: the error of grasp k is ``rotvecs[k]`` from its grasp to its
-    release, reached over ``ramp_s`` before the grasp and gone ``ramp_s`` after the release
-    (a smooth step: the hand comes near and leaves). Where windows' ramps overlap the later
-    grasp's error wins.
+    release. Before the grasp and after the release it fades (a smooth step): over ``ramp_s``
+    in time, or, with ``positions_W`` and ``ramp_m``, with the sensor's distance from where it
+    was at the grasp (before) or at the release (after), gone ``ramp_m`` away. The distance
+    form is the physical one: a magnetic tracker's error near metal is a function of the
+    sensor's position relative to the metal, so a hand that has arrived at the object and is
+    still closing its fingers carries the grasp's error already. Where windows' fades overlap
+    the later grasp's error wins.
 
     Parameters
     ----------
@@ -412,7 +418,12 @@ def hold_bias(
     rotvecs : (k, 3) float
         Each grasp's error as a rotation vector, rad.
     ramp_s : float
-        Fade-in and fade-out time, s (> 0).
+        Fade-in and fade-out time, s (> 0), without ``positions_W``.
+    positions_W : (n, 3) float, optional
+        The sensor's positions at ``t``, m.
+    ramp_m : float, optional
+        With ``positions_W``: the distance over which the error fades, m (> 0). Each grasp's
+        fade is confined to the time between the neighbouring grasps.
 
     Returns
     -------
@@ -427,11 +438,30 @@ def hold_bias(
             f"hold_bias: expected as many windows as rotation vectors and ramp_s > 0, found "
             f"{len(win)}, {len(rv)}, {ramp_s}"
         )
+    by_distance = positions_W is not None
+    if by_distance:
+        p = np.asarray(positions_W, dtype=float)
+        if p.shape != (len(t), 3) or ramp_m is None or not ramp_m > 0:
+            raise GrasptraceError(
+                f"hold_bias: expected positions_W of shape ({len(t)}, 3) and ramp_m > 0, found "
+                f"{p.shape}, {ramp_m!r}"
+            )
     out = np.zeros((len(t), 3))
-    for (t0, t1), v in zip(win, rv, strict=True):  # a few grasps per recording
-        rise = np.clip((t - (t0 - ramp_s)) / ramp_s, 0.0, 1.0)
-        fall = np.clip(((t1 + ramp_s) - t) / ramp_s, 0.0, 1.0)
-        w = np.minimum(rise, fall)
+    for i, ((t0, t1), v) in enumerate(zip(win, rv, strict=True)):  # a few grasps per recording
+        if by_distance:
+            i0 = min(int(np.searchsorted(t, t0)), len(t) - 1)
+            i1 = min(int(np.searchsorted(t, t1)), len(t) - 1)
+            rise = 1.0 - np.linalg.norm(p - p[i0], axis=1) / ramp_m
+            fall = 1.0 - np.linalg.norm(p - p[i1], axis=1) / ramp_m
+            w = np.where(t < t0, rise, np.where(t > t1, fall, 1.0))
+            w = np.clip(w, 0.0, 1.0)
+            lo = win[i - 1, 1] if i > 0 else -np.inf
+            hi = win[i + 1, 0] if i + 1 < len(win) else np.inf
+            w[(t <= lo) | (t >= hi)] = 0.0
+        else:
+            rise = np.clip((t - (t0 - ramp_s)) / ramp_s, 0.0, 1.0)
+            fall = np.clip(((t1 + ramp_s) - t) / ramp_s, 0.0, 1.0)
+            w = np.minimum(rise, fall)
         w = w * w * (3.0 - 2.0 * w)  # smoothstep
         inside = w > 0
         out[inside] = w[inside, None] * v
