@@ -169,13 +169,18 @@ def main():
     if args.captured:
         files = sorted(glob.glob(os.path.join(args.captured, "*.pkl")))
         grasps = [e for f in files for e in pickle.loads(open(f, "rb").read())]
-        per = {"paper": [], "estimate": []}
-        cpu_per = {"paper": [], "estimate": []}
+        # "estimate+hold": with the two hold frames the pickles hold ("hold2",
+        # GraspConfig.hold_frames = 2), as the pipeline passes them.
+        per = {"paper": [], "estimate": [], "estimate+hold": []}
+        cpu_per = {k: [] for k in per}
         for e in grasps:
             for name in per:
-                cfg = dataclasses.replace(SearchConfig(), reorient=name)
+                cfg = dataclasses.replace(SearchConfig(), reorient=name.split("+")[0])
+                more = {}
+                if name.endswith("+hold") and e["touched"]:
+                    more = {"hold": e.get("hold2")}
                 t, c = time.perf_counter(), time.process_time()
-                reorient(e["seg"], e["pivot"], e["points"], cfg, e["touched"])
+                reorient(e["seg"], e["pivot"], e["points"], cfg, e["touched"], **more)
                 per[name].append(time.perf_counter() - t)
                 cpu_per[name].append(time.process_time() - c)
         for name, ts in per.items():

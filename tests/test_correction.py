@@ -172,3 +172,25 @@ def test_an_untouched_object_does_not_draw_the_hand():
     # the search passes its touched flag through
     cfg = SearchConfig(reorient="estimate")
     assert reorient(hover, pivot, table, cfg, touched=False).angle_deg == 0.0
+
+
+def test_hold_frames_that_repeat_the_grasp_frame_change_nothing():
+    # The energy is the mean over the hold's frames: frames identical to the grasp frame give
+    # the one-frame estimate exactly; a hold frame with the error undone (the fingers the
+    # glove read at another instant, here the whole true hand) pulls the estimate toward it.
+    seg, pivot, table, n, u = hand_on_plane()
+    err = np.radians(8.0) * np.cross(n, u)
+    meas = rotate_about(seg, pivot, err)
+    if -segment_surface_distances(meas, table)[0].min() < 0.001:
+        err, meas = -err, rotate_about(seg, pivot, -err)
+    one = estimate_correction(meas, pivot, table)
+    hold = dataclasses.replace(
+        meas, **{f: np.repeat(getattr(meas, f), 2, axis=0) for f in ("a", "b", "palm", "valid",
+                                                                      "pad", "lateral")}
+    )  # fmt: skip
+    same = estimate_correction(meas, pivot, table, hold=hold)
+    np.testing.assert_allclose(same.R, one.R, atol=1e-12)
+    assert same.cost_after == pytest.approx(one.cost_after, rel=1e-12)
+    # via the search's dispatch too
+    est = dataclasses.replace(SearchConfig(), reorient="estimate")
+    np.testing.assert_allclose(reorient(meas, pivot, table, est, True, hold=hold).R, one.R)

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
-from grasptrace.grasp import GraspConfig, grasp_at_frame, recognize_grasp
+from grasptrace.grasp import GraspConfig, grasp_at_frame, hold_hands, recognize_grasp
 from grasptrace.io import load_recording
 from grasptrace.localization import world_points
+from grasptrace.search import SearchConfig
 from grasptrace.simulate import simulate
 from grasptrace.surface import oriented_points_from_mesh
 from grasptrace.track import hand_track
@@ -51,3 +53,29 @@ def test_a_hand_away_from_the_object_is_no_grasp(at_grasp):
     assert (
         g.warnings[0].startswith("subtask 3: at the grasp frame") and "'cylinder'" in g.warnings[0]
     )
+
+
+def test_the_hold_hands_are_the_hold_s_fingers_at_the_grasp_pose(at_grasp):
+    track, k, obj_W, truth = at_grasp
+    end = int(np.argmin(np.abs(track.t - truth["release_time"])))
+    cfg = GraspConfig(hold_frames=3)
+    hold = hold_hands(track, k, end, cfg)
+    assert hold is not None and hold.n == 3
+    half = int(round(cfg.average_s * track.n / (track.t[-1] - track.t[0])))
+    seg_k, _ = track.averaged_at(k, half)
+    # The palm is the hand frame's (one corner follows the glove's palm arch): placed at the
+    # grasp frame's pose, it is the grasp frame's palm; the fingers are the hold's (the
+    # cylinder is held with still fingers: within a few millimetres of the grasp frame's,
+    # glove noise apart), though the hand moved far.
+    np.testing.assert_allclose(hold.palm[:, 0], np.repeat(seg_k.palm[:, 0], 3, axis=0), atol=1e-9)
+    np.testing.assert_allclose(hold.palm, np.repeat(seg_k.palm, 3, axis=0), atol=0.001)
+    tips = np.linalg.norm(hold.b - seg_k.b, axis=-1)
+    assert np.nanmax(tips) < 0.005
+    moved = np.linalg.norm(track.pivot_W[end] - track.pivot_W[k])
+    assert moved > 0.05
+    assert hold_hands(track, k, None, cfg) is None
+    assert hold_hands(track, k, end, GraspConfig()) is None
+    # and Pass 2 with the estimate over the hold names the paper's grasp
+    est = dataclasses.replace(SearchConfig(), reorient="estimate")
+    g = grasp_at_frame(track, k, obj_W, end=end, touched=True, config=cfg, search=est)
+    assert g.id == truth["grasp"] == "volar.cylindrical.type2"

@@ -25,11 +25,18 @@ pivot, the tracker sensor) of least energy
   the contacts do not determine (sliding along a cylinder) at the least correction].
 
 Unlike the search, the segments that count are decided in the corrected pose, not the
-measured one. The energy is minimized over a cubic grid of rotation vectors within
-``max_deg`` (step ``coarse_step_deg``), then refined around the best ``n_refine`` grid
-points on finer grids down to ``fine_step_deg``. Distances use the same exact kernels as the
-search (:mod:`grasptrace.proximity`), on the object points that can come within reach of
-each segment (a k-d tree query with the largest motion of the segment over the grid).
+measured one. Optionally the hold's other finger configurations enter too (the mean of the
+frames' contact and penetration terms): the tracker's error is held from grasp to release
+and the object is rigid in the hand, so one correction must fit every frame of the hold. The
+object's pose over the hold is Pass 3's, derived from the corrected hand, so in the hand's
+frame it is the grasp frame's: the other frames add only their fingers (and their own glove
+noise), not a new view of the error.
+
+The energy is minimized over a cubic grid of rotation vectors within ``max_deg`` (step
+``coarse_step_deg``), then refined around the best ``n_refine`` grid points on finer grids
+down to ``fine_step_deg``. Distances use the same exact kernels as the search
+(:mod:`grasptrace.proximity`), on the object points that can come within reach of each
+segment (a k-d tree query with the largest motion of the segment over the grid).
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from grasptrace import hand
-from grasptrace.errors import ConfigError, GrasptraceError
+from grasptrace.errors import ConfigError
 from grasptrace.proximity import one_frame_inputs
 from grasptrace.reorientation import Reorientation
 from grasptrace.transforms import make_transform
@@ -241,11 +248,6 @@ class _Geometry:
         return out
 
 
-def _energy(D: np.ndarray, W: np.ndarray, weights: np.ndarray, config: CorrectionConfig):
-    """E(w) of the module docstring for distances D (k, 16) at rotation vectors W (k, 3)."""
-    return _frame_energy(D, weights, config) + _prior(W, config)
-
-
 def _frame_energy(D: np.ndarray, weights: np.ndarray, config: CorrectionConfig) -> np.ndarray:
     """(k,) contact and penetration terms of one frame for distances D (k, 16)."""
     c = config.contact_radius
@@ -262,35 +264,30 @@ def _prior(W: np.ndarray, config: CorrectionConfig) -> np.ndarray:
 
 
 class _Evidence:
-    """Every frame the one correction must explain, with its weights.
+    """The frames of the hold the one correction must explain.
 
-    ``frames`` holds (geometry, contact weights (16,), scale): the grasp frame and the hold's
-    other finger configurations (contact and penetration, scale ``1 / n``: each is a
-    measurement of the same contact relation, so together they count as one frame); the
-    approach frames (penetration only, scale 1: each is a pose the true hand really passed
-    through without entering the object).
+    The grasp frame and the hold's other finger configurations each give a contact and a
+    penetration term; the energy takes their mean. Each frame measures the same contact
+    relation (the object is rigid in the hand, the tracker's error held) with its own glove
+    noise; the mean, not the sum, keeps the balance of the terms and the prior that the
+    one-frame estimate was tuned with.
     """
 
-    def __init__(self, geo, w, hold_geos, approach_geos, config: CorrectionConfig) -> None:
-        n = 1 + len(hold_geos)
-        zero = np.zeros(16)
-        self.frames = [(g, w, 1.0 / n) for g in [geo, *hold_geos]]
-        self.frames += [(g, zero, 1.0) for g in approach_geos]
+    def __init__(self, geos, w, config: CorrectionConfig) -> None:
+        self.geos = list(geos)
+        self.w = w
         self.config = config
 
     def energy(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(k,) energy at the rotation vectors W (k, 3); (k, 16) distances of the grasp frame."""
         clip = self.config.contact_radius
-        E = _prior(W, self.config)
+        E = np.zeros(len(W))
         D0 = None
-        for geo, w, scale in self.frames:
-            # penetration-only frames need the points within reach of the surface alone
-            band = clip if w.any() or D0 is None else 0.0
-            D = geo.distances(W, geo.pools(W, band), clip if band > 0 else 1e-6)
-            if D0 is None:
-                D0 = D
-            E = E + scale * _frame_energy(D, w, self.config)
-        return E, D0
+        for geo in self.geos:  # the grasp frame and a few frames of the hold
+            D = geo.distances(W, geo.pools(W, clip), clip)
+            D0 = D if D0 is None else D0
+            E = E + _frame_energy(D, self.w, self.config)
+        return _prior(W, self.config) + E / len(self.geos), D0
 
 
 def estimate_correction(
@@ -302,7 +299,6 @@ def estimate_correction(
     weights: np.ndarray | None = None,
     touched: bool = True,
     hold=None,
-    approach=None,
 ):
     """Estimate the tracker's orientation error at a grasp (see the module docstring).
 
@@ -327,12 +323,6 @@ def estimate_correction(
         at the grasp frame's measured hand pose (so rotating about ``pivot_W``): the object is
         rigid in the hand, so the one correction must fit them too (contact and penetration,
         the frames averaged with the grasp frame).
-    approach : (grasptrace.hand.HandSegments, (n, 3) float), optional
-        Measured hands (n frames, W) before the grasp and their pivots, m: the object stood
-        still at its localized pose then and the true hand did not enter it, so the same
-        correction, applied about each frame's pivot, must not make them penetrate
-        (penetration only) [ours: a magnetic tracker's error is a smooth function of the
-        sensor's position, so on the last centimetres of the approach it is the grasp's].
 
     Returns
     -------
@@ -357,21 +347,7 @@ def estimate_correction(
             for i in range(hold.n)  # a few frames of the hold
             if hold.valid[i].any()
         ]
-    approach_geos = []
-    if approach is not None:
-        a_seg, a_piv = approach
-        a_piv = np.asarray(a_piv, dtype=float).reshape(-1, 3)
-        if a_piv.shape[0] != a_seg.n:
-            raise GrasptraceError(
-                f"estimate_correction: expected one approach pivot per frame ({a_seg.n}), "
-                f"found {a_piv.shape[0]}"
-            )
-        approach_geos = [
-            _Geometry(a_seg.frame(i), a_piv[i], object_points_W)
-            for i in range(a_seg.n)  # a few frames of the approach
-            if a_seg.valid[i].any() and np.isfinite(a_piv[i]).all()
-        ]
-    evidence = _Evidence(geo, w, hold_geos, approach_geos, config)
+    evidence = _Evidence([geo, *hold_geos], w, config)
     warnings: list[str] = []
     if not geo.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")

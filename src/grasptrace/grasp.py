@@ -31,7 +31,7 @@ __all__ = [
     "GraspRecognition",
     "recognize_grasp",
     "grasp_at_frame",
-    "estimate_frames",
+    "hold_hands",
 ]
 
 
@@ -63,13 +63,6 @@ class GraspConfig:
         correction must also fit; 0 uses the grasp frame alone [ours: the object is rigid in
         the hand and the tracker's error is held over the hold, so each is another
         measurement of the same contacts, with its own glove noise].
-    approach_s : tuple of float
-        With ``reorient = "estimate"``: times before the grasp frame (s) of approach frames the
-        corrected hand must not penetrate the still object at; () uses none [ours].
-    approach_radius : float
-        Approach frames whose pivot is farther than this from the grasp frame's are not used,
-        m [ours: a magnetic tracker's error is a smooth function of the sensor's position, so
-        only near the grasp position is it the grasp's error].
     """
 
     contact_tolerance: float = 0.01
@@ -78,8 +71,6 @@ class GraspConfig:
     average_s: float = 0.1
     retry_unknown_radius: float = 0.02
     hold_frames: int = 0
-    approach_s: tuple[float, ...] = ()
-    approach_radius: float = 0.03
 
     def __post_init__(self) -> None:
         v = self.retry_unknown_radius
@@ -89,13 +80,6 @@ class GraspConfig:
             raise ConfigError(
                 f"GraspConfig.hold_frames: expected an integer >= 0, found {self.hold_frames!r}"
             )
-        if not all(math.isfinite(x) and x > 0 for x in self.approach_s):
-            raise ConfigError(
-                f"GraspConfig.approach_s: expected times > 0 s, found {self.approach_s!r}"
-            )
-        v = self.approach_radius
-        if not (math.isfinite(v) and v > 0):
-            raise ConfigError(f"GraspConfig.approach_radius: expected > 0 m, found {v!r}")
 
 
 @dataclass(frozen=True)
@@ -142,14 +126,11 @@ class GraspRecognition:
         return None if self.label is None else self.label.grasp_class
 
 
-def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, more):
+def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold):
     reo = None
     T_corr = np.eye(4)
     if config.reorient:
-        hold, approach = more
-        reo = reorient(
-            segments, pivot_W, object_W.points, search, touched, hold=hold, approach=approach
-        )
+        reo = reorient(segments, pivot_W, object_W.points, search, touched, hold=hold)
         T_corr = reo.T_W_correction
     seg_c = segments.transformed(T_corr)
     web = contact_web(seg_c, object_W, config.contact_tolerance)
@@ -171,7 +152,6 @@ def recognize_grasp(
     fingers: FingersConfig | None = None,
     taxonomy: TaxonomyConfig | None = None,
     hold: HandSegments | None = None,
-    approach: tuple[HandSegments, np.ndarray] | None = None,
 ) -> GraspRecognition:
     """Re-orient the measured hand, then its contact web, virtual fingers and grasp label.
 
@@ -190,19 +170,18 @@ def recognize_grasp(
         How the warnings name the grasp ("subtask 2") and the object.
     config, search, fingers, taxonomy : optional
         The passes' parameters (their defaults when not given).
-    hold, approach : optional
-        More frames of the grasp for the estimate (:func:`estimate_frames`).
+    hold : HandSegments, optional
+        More frames of the hold for the estimate (:func:`hold_hands`).
 
     Returns
     -------
     GraspRecognition
     """
     config, search = config or GraspConfig(), search or SearchConfig()
-    more = (hold, approach)
     fingers, taxonomy = fingers or FingersConfig(), taxonomy or TaxonomyConfig()
     pivot_W = np.asarray(pivot_W, dtype=float)
     reo, T_corr, seg_c, web, vf, label = _chain(
-        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, more
+        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold
     )
     warnings = [] if reo is None else list(reo.warnings)
     retry = config.retry_unknown_radius
@@ -210,9 +189,7 @@ def recognize_grasp(
         # [ours] The object moved with the hand, so it was held: a digit the tracker error put
         # beyond the cost radius may have been left off. Search again with the wider radius.
         wide = dataclasses.replace(search, cost_radius=retry)
-        again = _chain(
-            segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, more
-        )
+        again = _chain(segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, hold)
         if again[-1].id not in ("unknown", "none"):
             warnings.append(
                 f"{subject}: the contacts fit no grasp rule though {object_name!r} moved with"
@@ -224,19 +201,8 @@ def recognize_grasp(
     return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
 
 
-def _stack(frames: list[HandSegments]) -> HandSegments:
-    """One HandSegments of the frames (each n == 1), in order."""
-    return dataclasses.replace(
-        frames[0],
-        **{f: np.concatenate([getattr(x, f) for x in frames])
-           for f in ("a", "b", "palm", "valid", "pad", "lateral")},
-    )  # fmt: skip
-
-
-def estimate_frames(
-    track: HandTrack, k: int, end: int | None, config: GraspConfig
-) -> tuple[HandSegments | None, tuple[HandSegments, np.ndarray] | None]:
-    """The hold's and the approach's frames the tracker-error estimate also fits.
+def hold_hands(track: HandTrack, k: int, end: int | None, config: GraspConfig):
+    """The hold's finger configurations the tracker-error estimate also fits.
 
     Parameters
     ----------
@@ -244,47 +210,38 @@ def estimate_frames(
     k : int
         The grasp frame.
     end : int or None
-        The release frame (None: no hold frames).
+        The release frame (None: none).
     config : GraspConfig
-        ``hold_frames``, ``approach_s``, ``approach_radius``, ``average_s``.
+        ``hold_frames``, ``average_s``.
 
     Returns
     -------
-    hold : HandSegments or None
-        ``config.hold_frames`` hands taken evenly over (k, end], each averaged like the grasp
-        frame and placed at the grasp frame's averaged hand pose (the object is rigid in the
-        hand, so what differs between them is the fingers).
-    approach : (HandSegments, (n, 3) float) or None
-        The measured hands (averaged) ``approach_s`` before frame k whose pivot is within
-        ``approach_radius`` of the grasp frame's, and their pivots (m), in the world.
+    HandSegments or None
+        ``config.hold_frames`` hands taken evenly inside (k, end), each averaged like the grasp
+        frame and placed at the grasp frame's averaged hand pose: the object is rigid in the
+        hand, so what differs between them is the fingers (and the glove's noise).
     """
+    if end is None or config.hold_frames <= 0 or end <= k:
+        return None
     span = max(float(track.t[-1] - track.t[0]), 1e-9)
-    rate = track.n / span
-    half = int(round(config.average_s * rate))
-    T_k, pivot_k = track.averaged_pose_at(k, half)
-    hold = None
-    if end is not None and config.hold_frames > 0 and end > k:
-        frames = []
-        for j in np.unique(np.linspace(k, end, config.hold_frames + 1).round().astype(int)[1:]):
-            if not track.frame_valid[j]:
-                continue
-            seg_j, _ = track.averaged_at(int(j), half)
-            T_j, _ = track.averaged_pose_at(int(j), half)
-            frames.append(seg_j.transformed(T_k @ invert_transform(T_j)))
-        hold = _stack(frames) if frames else None
-    approach = None
-    if config.approach_s:
-        frames, pivots = [], []
-        for dt in config.approach_s:
-            j = int(round(k - dt * rate))
-            if j < 0 or not track.frame_valid[j]:
-                continue
-            seg_j, p_j = track.averaged_at(j, half)
-            if np.linalg.norm(p_j - pivot_k) <= config.approach_radius:
-                frames.append(seg_j)
-                pivots.append(p_j)
-        approach = (_stack(frames), np.array(pivots)) if frames else None
-    return hold, approach
+    half = int(round(config.average_s * track.n / span))
+    T_k, _ = track.averaged_pose_at(k, half)
+    frames = []
+    # interior frames only: at the release frame the fingers are already opening
+    inner = np.linspace(k, end, config.hold_frames + 2)[1:-1]
+    for j in np.unique(inner.round().astype(int)):
+        if not track.frame_valid[j]:
+            continue
+        seg_j, _ = track.averaged_at(int(j), half)
+        T_j, _ = track.averaged_pose_at(int(j), half)
+        frames.append(seg_j.transformed(T_k @ invert_transform(T_j)))
+    if not frames:
+        return None
+    return dataclasses.replace(
+        frames[0],
+        **{f: np.concatenate([getattr(x, f) for x in frames])
+           for f in ("a", "b", "palm", "valid", "pad", "lateral")},
+    )  # fmt: skip
 
 
 def grasp_at_frame(
@@ -311,7 +268,7 @@ def grasp_at_frame(
     object_W : OrientedPoints
         The object's oriented points posed in the world before the task.
     end : int, optional
-        The release frame, for the estimate's hold frames (:func:`estimate_frames`).
+        The release frame, for the estimate's hold frames (:func:`hold_hands`).
     touched, subject, object_name, config, search, fingers, taxonomy
         As for :func:`recognize_grasp`.
 
@@ -333,11 +290,10 @@ def grasp_at_frame(
             (f"{subject}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
              f" {nearest * 100:.1f} cm from {object_name!r}: grasp 'none'",),
         )  # fmt: skip
-    hold = approach = None
-    if config.reorient and search is not None and search.reorient == "estimate":
-        hold, approach = estimate_frames(track, k, end if touched else None, config)
+    hold = None
+    if config.reorient and search is not None and search.reorient == "estimate" and touched:
+        hold = hold_hands(track, k, end, config)
     return recognize_grasp(
         seg_k, pivot, object_W, touched=touched, subject=subject, object_name=object_name,
         config=config, search=search, fingers=fingers, taxonomy=taxonomy, hold=hold,
-        approach=approach,
     )  # fmt: skip

@@ -667,7 +667,6 @@ def reorient(
     touched: bool = False,
     *,
     hold=None,
-    approach=None,
 ) -> Reorientation:
     """Re-orient the measured hand about the pivot so that it does not penetrate the object.
 
@@ -684,8 +683,8 @@ def reorient(
         The hand is known to touch the object (it moved with the hand): when no segment is
         within ``cost_radius`` in the measured pose, the segments within ``cost_radius`` of the
         nearest one enter the cost instead [ours].
-    hold, approach : optional
-        More frames of the grasp for ``reorient = "estimate"`` (see
+    hold : grasptrace.hand.HandSegments, optional
+        More frames of the hold for ``reorient = "estimate"`` (see
         :func:`grasptrace.correction.estimate_correction`); the paper's search uses the one
         frame and ignores them.
 
@@ -702,7 +701,7 @@ def reorient(
         # [ours] Estimate the tracker's error instead of searching (grasptrace.correction).
         return estimate_correction(
             segments, pivot_W, object_points_W, config=config.correction,
-            weights=config.weight_array, touched=touched, hold=hold, approach=approach,
+            weights=config.weight_array, touched=touched, hold=hold,
         )  # fmt: skip
     prob = _Problem(segments, pivot_W, object_points_W, config)
     d0, arg0, S, warnings, stop = _prologue(prob, touched)

@@ -26,7 +26,7 @@ import numpy as np
 from grasptrace import grasp as grasp_mod
 from grasptrace import pipeline
 from grasptrace.config import Config
-from grasptrace.grasp import GraspConfig, estimate_frames, recognize_grasp
+from grasptrace.grasp import GraspConfig, hold_hands, recognize_grasp
 from grasptrace.io import load_recording
 from grasptrace.transforms import transform_from_pos_quat_wxyz
 
@@ -74,14 +74,8 @@ def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
         end = None
         if st.release_time is not None:
             end = int(np.searchsorted(an.track.t, st.release_time))
-        extra = {}
-        for nh in (2, 4):
-            hold, _ = estimate_frames(an.track, k, end, GraspConfig(hold_frames=nh))
-            extra[f"hold{nh}"] = hold
-        _, appr = estimate_frames(
-            an.track, k, end, GraspConfig(approach_s=APPROACH_S, approach_radius=10.0)
-        )
-        extra["approach"] = appr
+        extra = {f"hold{nh}": hold_hands(an.track, k, end, GraspConfig(hold_frames=nh))
+                 for nh in (2, 4)}  # fmt: skip
         t = float(an.track.t[k])
         i = int(np.clip(np.searchsorted(ref[:, 0], t), 0, len(ref) - 1))
         R_true = transform_from_pos_quat_wxyz(ref[i, 1:4], ref[i, 4:8])[:3, :3]
@@ -101,25 +95,9 @@ def capture(bundle: pathlib.Path, cache: pathlib.Path) -> list[dict]:
     return out
 
 
-APPROACH_S = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4)
-
-
-def more_frames(e: dict, opts: dict):
-    """The hold and approach frames a variant asks for, from the captured ones."""
-    hold = e.get(f"hold{int(opts['hold'])}") if opts.get("hold") else None
-    appr = None
-    if opts.get("approach") and e.get("approach") is not None:
-        seg, piv = e["approach"]
-        want = [float(x) for x in str(opts["approach"]).split(",")]
-        radius = float(opts.get("aradius", 0.03))
-        keep = [
-            i
-            for i, dt in enumerate(APPROACH_S)
-            if i < seg.n and dt in want and np.linalg.norm(piv[i] - e["pivot"]) <= radius
-        ]
-        if keep:
-            appr = (grasp_mod._stack([seg.frame(i) for i in keep]), piv[keep])
-    return hold, appr
+def hold_of(e: dict, opts: dict):
+    """The hold frames a variant asks for (``hold=N``), from the captured ones."""
+    return e.get(f"hold{int(opts['hold'])}") if opts.get("hold") else None
 
 
 def angle(R):
@@ -127,16 +105,13 @@ def angle(R):
 
 
 def run(e: dict, config: Config, opts: dict | None = None):
-    t0 = time.perf_counter()
-    hold, appr = more_frames(e, opts or {})
-    if not e["touched"]:
-        hold = None
+    t0 = time.process_time()
+    hold = hold_of(e, opts or {}) if e["touched"] else None
     g = recognize_grasp(
         e["seg"], e["pivot"], e["obj"], touched=e["touched"], config=config.grasp,
         search=config.search, fingers=config.fingers, taxonomy=config.taxonomy, hold=hold,
-        approach=appr,
     )  # fmt: skip
-    dt = time.perf_counter() - t0
+    dt = time.process_time() - t0
     C = g.T_W_correction[:3, :3]
     return g.label, angle(e["E"]), angle(C @ e["E"]), dt, g.reorientation
 
@@ -150,7 +125,7 @@ def parse_variant(text: str) -> tuple[Config, dict]:
     tax = Config().taxonomy
     for p in parts[1:]:
         k, v = p.split("=")
-        if k in ("hold", "approach", "aradius"):
+        if k == "hold":
             opts[k] = v
             continue
         if k == "tie":
@@ -202,7 +177,8 @@ def main(argv=None) -> int:
         print(
             f"{text:50s} leaf {ok}/{n} {100 * ok / n:.1f} %  class {100 * cls / n:.1f} %  closer "
             f"{100 * closer / n:.0f} %  err median {statistics.median(before):.2f} -> "
-            f"{statistics.median(after):.2f}°  time median {1000 * statistics.median(times):.0f} ms"
+            f"{statistics.median(after):.2f}°  CPU median {1000 * statistics.median(times):.0f} ms,"
+            f" max {1000 * max(times):.0f} ms"
         )
         if args.details:
             print("\n".join(wrong))
