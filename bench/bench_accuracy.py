@@ -417,6 +417,18 @@ def cached_evaluate(path: pathlib.Path, config: Config, tag: str) -> dict:
     return row
 
 
+def method_config(method: str) -> Config:
+    """The configuration of a leaf-suite method: a ``SearchConfig.reorient`` value, with
+    ``+holdN`` for the estimate over N frames of the hold (``GraspConfig.hold_frames``)."""
+    name, _, hold = method.partition("+hold")
+    base = Config()
+    return dataclasses.replace(
+        base,
+        search=dataclasses.replace(base.search, reorient=name),
+        grasp=dataclasses.replace(base.grasp, hold_frames=int(hold or 0)),
+    )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=40, help="recordings in the mixed suite")
@@ -452,7 +464,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--reorient",
         default="paper",
-        help="comma-separated SearchConfig.reorient methods run on the leaf suite",
+        help="comma-separated SearchConfig.reorient methods run on the leaf suite (a method"
+        " may end in +holdN: GraspConfig.hold_frames = N)",
     )
     ap.add_argument(
         "--no-margin-too",
@@ -537,7 +550,7 @@ def main(argv=None) -> int:
                 continue
             if group == "leaves":
                 for method in methods:
-                    cfg = Config(search=dataclasses.replace(Config().search, reorient=method))
+                    cfg = method_config(method)
                     by_method[method].append(cached_evaluate(path, cfg, args.tag + method))
                 results[group].append(by_method[methods[0]][-1])
             else:
