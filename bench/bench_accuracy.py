@@ -149,8 +149,8 @@ def _orientation_errors(rec_path: pathlib.Path, an, f) -> dict:
     i = int(np.clip(np.searchsorted(ref[:, 0], t), 0, len(ref) - 1))
     R_true = transform_from_pos_quat_wxyz(ref[i, 1:4], ref[i, 4:8])[:3, :3]
     R_meas = an.track.T_W_Hs[k][:3, :3]
-    reo = f.grasp.get("reorientation")
-    C = np.asarray(reo["T_world_correction"])[:3, :3] if reo else np.eye(3)
+    reo = None if f.grasp is None else f.grasp.reorientation
+    C = np.eye(3) if reo is None else reo.T_W_correction[:3, :3]
 
     def angle(R: np.ndarray) -> float:
         return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
