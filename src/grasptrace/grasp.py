@@ -58,11 +58,12 @@ class GraspConfig:
         leaves out a digit that the tracker error put 1-2 cm off, which then stays off and
         leaves the grasp unnamed].
     hold_frames : int
-        With ``SearchConfig.reorient = "estimate"``: finger configurations taken evenly over
-        the hold (grasp to release, each averaged like the grasp frame) that the one
+        With ``SearchConfig.reorient = "estimate"``: finger configurations taken evenly inside
+        the hold (between grasp and release, each averaged like the grasp frame) that the one
         correction must also fit; 0 uses the grasp frame alone [ours: the object is rigid in
         the hand and the tracker's error is held over the hold, so each is another
-        measurement of the same contacts, with its own glove noise].
+        measurement of the same contacts, with its own glove noise. Off: 2 frames changed a
+        grasp or two of 132 on fresh suites at three times the CPU (BENCHMARKS.md)].
     """
 
     contact_tolerance: float = 0.01
