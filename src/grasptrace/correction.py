@@ -25,11 +25,18 @@ pivot, the tracker sensor) of least energy
   the contacts do not determine (sliding along a cylinder) at the least correction].
 
 Unlike the search, the segments that count are decided in the corrected pose, not the
-measured one. The energy is minimized over a cubic grid of rotation vectors within
-``max_deg`` (step ``coarse_step_deg``), then refined around the best ``n_refine`` grid
-points on finer grids down to ``fine_step_deg``. Distances use the same exact kernels as the
-search (:mod:`grasptrace.proximity`), on the object points that can come within reach of
-each segment (a k-d tree query with the largest motion of the segment over the grid).
+measured one. Optionally the hold's other finger configurations enter too (the mean of the
+frames' contact and penetration terms): the tracker's error is held from grasp to release
+and the object is rigid in the hand, so one correction must fit every frame of the hold. The
+object's pose over the hold is Pass 3's, derived from the corrected hand, so in the hand's
+frame it is the grasp frame's: the other frames add only their fingers (and their own glove
+noise), not a new view of the error.
+
+The energy is minimized over a cubic grid of rotation vectors within ``max_deg`` (step
+``coarse_step_deg``), then refined around the best ``n_refine`` grid points on finer grids
+down to ``fine_step_deg``. Distances use the same exact kernels as the search
+(:mod:`grasptrace.proximity`), on the object points that can come within reach of each
+segment (a k-d tree query with the largest motion of the segment over the grid).
 """
 
 from __future__ import annotations
@@ -241,15 +248,46 @@ class _Geometry:
         return out
 
 
-def _energy(D: np.ndarray, W: np.ndarray, weights: np.ndarray, config: CorrectionConfig):
-    """E(w) of the module docstring for distances D (k, 16) at rotation vectors W (k, 3)."""
+def _frame_energy(D: np.ndarray, weights: np.ndarray, config: CorrectionConfig) -> np.ndarray:
+    """(k,) contact and penetration terms of one frame for distances D (k, 16)."""
     c = config.contact_radius
     finite = np.isfinite(D)
     Df = np.where(finite, D, c)
     contact = np.sum(weights * (np.clip(Df, 0.0, c) / c) ** 2, axis=1)
     pen = np.sum((np.maximum(-Df, 0.0) / config.penetration_scale) ** 2, axis=1)
-    prior = np.sum(W * W, axis=1) / np.radians(config.prior_deg) ** 2
-    return contact + pen + prior
+    return contact + pen
+
+
+def _prior(W: np.ndarray, config: CorrectionConfig) -> np.ndarray:
+    """(k,) the prior on the tracker error's size at rotation vectors W (k, 3), rad."""
+    return np.sum(W * W, axis=1) / np.radians(config.prior_deg) ** 2
+
+
+class _Evidence:
+    """The frames of the hold the one correction must explain.
+
+    The grasp frame and the hold's other finger configurations each give a contact and a
+    penetration term; the energy takes their mean. Each frame measures the same contact
+    relation (the object is rigid in the hand, the tracker's error held) with its own glove
+    noise; the mean, not the sum, keeps the balance of the terms and the prior that the
+    one-frame estimate was tuned with.
+    """
+
+    def __init__(self, geos, w, config: CorrectionConfig) -> None:
+        self.geos = list(geos)
+        self.w = w
+        self.config = config
+
+    def energy(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k,) energy at the rotation vectors W (k, 3); (k, 16) distances of the grasp frame."""
+        clip = self.config.contact_radius
+        E = np.zeros(len(W))
+        D0 = None
+        for geo in self.geos:  # the grasp frame and a few frames of the hold
+            D = geo.distances(W, geo.pools(W, clip), clip)
+            D0 = D if D0 is None else D0
+            E = E + _frame_energy(D, self.w, self.config)
+        return _prior(W, self.config) + E / len(self.geos), D0
 
 
 def estimate_correction(
@@ -260,6 +298,7 @@ def estimate_correction(
     config: CorrectionConfig = CorrectionConfig(),
     weights: np.ndarray | None = None,
     touched: bool = True,
+    hold=None,
 ):
     """Estimate the tracker's orientation error at a grasp (see the module docstring).
 
@@ -279,6 +318,11 @@ def estimate_correction(
         [ours: a hand that did not move the object may have hovered over it, and drawing its
         digits onto it made grasps of a hovering hand; only the penetration and the prior
         then decide].
+    hold : grasptrace.hand.HandSegments, optional
+        The hand's finger configurations at other frames of the hold (n frames), each placed
+        at the grasp frame's measured hand pose (so rotating about ``pivot_W``): the object is
+        rigid in the hand, so the one correction must fit them too (contact and penetration,
+        the frames averaged with the grasp frame).
 
     Returns
     -------
@@ -296,6 +340,14 @@ def estimate_correction(
     w = np.asarray(hand.SEGMENT_WEIGHTS if weights is None else weights, dtype=float)
     if not touched:
         w = np.zeros(16)
+    hold_geos = []
+    if hold is not None:
+        hold_geos = [
+            _Geometry(hold.frame(i), pivot_W, object_points_W)
+            for i in range(hold.n)  # a few frames of the hold
+            if hold.valid[i].any()
+        ]
+    evidence = _Evidence([geo, *hold_geos], w, config)
     warnings: list[str] = []
     if not geo.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")
@@ -305,11 +357,8 @@ def estimate_correction(
             "segments without geometry (missing keypoints) were left out of the estimate: "
             + missing
         )
-    clip = config.contact_radius
     W = rotation_grid(config.coarse_step_deg, config.max_deg)
-    pools = geo.pools(W, clip)
-    D = geo.distances(W, pools, clip)
-    E = _energy(D, W, w, config)
+    E, D = evidence.energy(W)
     n_eval = len(W)
     n_feasible = int(np.sum(np.max(np.maximum(-np.where(np.isfinite(D), D, 0), 0), axis=1)
                             <= config.max_penetration))  # fmt: skip
@@ -330,8 +379,7 @@ def estimate_correction(
             st = max(st / 3.0, config.fine_step_deg)
             Wl = rotation_grid(st, 1.5 * 3.0 * st, centre=centre)
             Wl = Wl[np.linalg.norm(Wl, axis=1) <= np.radians(config.max_deg) + 1e-12]
-            pl = geo.pools(Wl, clip)
-            El = _energy(geo.distances(Wl, pl, clip), Wl, w, config)
+            El, _ = evidence.energy(Wl)
             n_eval += len(Wl)
             j = int(np.argmin(El))
             centre = Wl[j]

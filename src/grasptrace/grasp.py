@@ -24,8 +24,15 @@ from grasptrace.search import SearchConfig, reorient
 from grasptrace.surface import OrientedPoints
 from grasptrace.taxonomy import GraspLabel, TaxonomyConfig, classify_grasp
 from grasptrace.track import HandTrack
+from grasptrace.transforms import invert_transform
 
-__all__ = ["GraspConfig", "GraspRecognition", "recognize_grasp", "grasp_at_frame"]
+__all__ = [
+    "GraspConfig",
+    "GraspRecognition",
+    "recognize_grasp",
+    "grasp_at_frame",
+    "hold_hands",
+]
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,13 @@ class GraspConfig:
         [ours: analysis.md's 2 cm. The default 1 cm radius (see ``SearchConfig.cost_radius``)
         leaves out a digit that the tracker error put 1-2 cm off, which then stays off and
         leaves the grasp unnamed].
+    hold_frames : int
+        With ``SearchConfig.reorient = "estimate"``: finger configurations taken evenly inside
+        the hold (between grasp and release, each averaged like the grasp frame) that the one
+        correction must also fit; 0 uses the grasp frame alone [ours: the object is rigid in
+        the hand and the tracker's error is held over the hold, so each is another
+        measurement of the same contacts, with its own glove noise. Off: 2 frames changed a
+        grasp or two of 132 on fresh suites at three times the CPU (BENCHMARKS.md)].
     """
 
     contact_tolerance: float = 0.01
@@ -57,11 +71,16 @@ class GraspConfig:
     near_object_distance: float = 0.05
     average_s: float = 0.1
     retry_unknown_radius: float = 0.02
+    hold_frames: int = 0
 
     def __post_init__(self) -> None:
         v = self.retry_unknown_radius
         if not (math.isfinite(v) and v >= 0):
             raise ConfigError(f"GraspConfig.retry_unknown_radius: expected >= 0 m, found {v!r}")
+        if int(self.hold_frames) != self.hold_frames or self.hold_frames < 0:
+            raise ConfigError(
+                f"GraspConfig.hold_frames: expected an integer >= 0, found {self.hold_frames!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -108,11 +127,11 @@ class GraspRecognition:
         return None if self.label is None else self.label.grasp_class
 
 
-def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy):
+def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold):
     reo = None
     T_corr = np.eye(4)
     if config.reorient:
-        reo = reorient(segments, pivot_W, object_W.points, search, touched)
+        reo = reorient(segments, pivot_W, object_W.points, search, touched, hold=hold)
         T_corr = reo.T_W_correction
     seg_c = segments.transformed(T_corr)
     web = contact_web(seg_c, object_W, config.contact_tolerance)
@@ -133,6 +152,7 @@ def recognize_grasp(
     search: SearchConfig | None = None,
     fingers: FingersConfig | None = None,
     taxonomy: TaxonomyConfig | None = None,
+    hold: HandSegments | None = None,
 ) -> GraspRecognition:
     """Re-orient the measured hand, then its contact web, virtual fingers and grasp label.
 
@@ -151,6 +171,8 @@ def recognize_grasp(
         How the warnings name the grasp ("subtask 2") and the object.
     config, search, fingers, taxonomy : optional
         The passes' parameters (their defaults when not given).
+    hold : HandSegments, optional
+        More frames of the hold for the estimate (:func:`hold_hands`).
 
     Returns
     -------
@@ -160,7 +182,7 @@ def recognize_grasp(
     fingers, taxonomy = fingers or FingersConfig(), taxonomy or TaxonomyConfig()
     pivot_W = np.asarray(pivot_W, dtype=float)
     reo, T_corr, seg_c, web, vf, label = _chain(
-        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy
+        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold
     )
     warnings = [] if reo is None else list(reo.warnings)
     retry = config.retry_unknown_radius
@@ -168,7 +190,7 @@ def recognize_grasp(
         # [ours] The object moved with the hand, so it was held: a digit the tracker error put
         # beyond the cost radius may have been left off. Search again with the wider radius.
         wide = dataclasses.replace(search, cost_radius=retry)
-        again = _chain(segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy)
+        again = _chain(segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, hold)
         if again[-1].id not in ("unknown", "none"):
             warnings.append(
                 f"{subject}: the contacts fit no grasp rule though {object_name!r} moved with"
@@ -180,11 +202,55 @@ def recognize_grasp(
     return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
 
 
+def hold_hands(track: HandTrack, k: int, end: int | None, config: GraspConfig):
+    """The hold's finger configurations the tracker-error estimate also fits.
+
+    Parameters
+    ----------
+    track : HandTrack
+    k : int
+        The grasp frame.
+    end : int or None
+        The release frame (None: none).
+    config : GraspConfig
+        ``hold_frames``, ``average_s``.
+
+    Returns
+    -------
+    HandSegments or None
+        ``config.hold_frames`` hands taken evenly inside (k, end), each averaged like the grasp
+        frame and placed at the grasp frame's averaged hand pose: the object is rigid in the
+        hand, so what differs between them is the fingers (and the glove's noise).
+    """
+    if end is None or config.hold_frames <= 0 or end <= k:
+        return None
+    span = max(float(track.t[-1] - track.t[0]), 1e-9)
+    half = int(round(config.average_s * track.n / span))
+    T_k, _ = track.averaged_pose_at(k, half)
+    frames = []
+    # interior frames only: at the release frame the fingers are already opening
+    inner = np.linspace(k, end, config.hold_frames + 2)[1:-1]
+    for j in np.unique(inner.round().astype(int)):
+        if not track.frame_valid[j]:
+            continue
+        seg_j, _ = track.averaged_at(int(j), half)
+        T_j, _ = track.averaged_pose_at(int(j), half)
+        frames.append(seg_j.transformed(T_k @ invert_transform(T_j)))
+    if not frames:
+        return None
+    return dataclasses.replace(
+        frames[0],
+        **{f: np.concatenate([getattr(x, f) for x in frames])
+           for f in ("a", "b", "palm", "valid", "pad", "lateral")},
+    )  # fmt: skip
+
+
 def grasp_at_frame(
     track: HandTrack,
     k: int,
     object_W: OrientedPoints,
     *,
+    end: int | None = None,
     touched: bool = False,
     subject: str = "the grasp",
     object_name: str = "the object",
@@ -202,6 +268,8 @@ def grasp_at_frame(
         The grasp frame.
     object_W : OrientedPoints
         The object's oriented points posed in the world before the task.
+    end : int, optional
+        The release frame, for the estimate's hold frames (:func:`hold_hands`).
     touched, subject, object_name, config, search, fingers, taxonomy
         As for :func:`recognize_grasp`.
 
@@ -223,7 +291,10 @@ def grasp_at_frame(
             (f"{subject}: at the grasp frame ({track.t[k]:.2f} s) the hand is"
              f" {nearest * 100:.1f} cm from {object_name!r}: grasp 'none'",),
         )  # fmt: skip
+    hold = None
+    if config.reorient and search is not None and search.reorient == "estimate" and touched:
+        hold = hold_hands(track, k, end, config)
     return recognize_grasp(
         seg_k, pivot, object_W, touched=touched, subject=subject, object_name=object_name,
-        config=config, search=search, fingers=fingers, taxonomy=taxonomy,
+        config=config, search=search, fingers=fingers, taxonomy=taxonomy, hold=hold,
     )  # fmt: skip
