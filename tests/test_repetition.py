@@ -327,3 +327,78 @@ def test_white_noise_at_low_sample_rates_is_not_repetition(fs):
         area = 1.0 + 0.2 * np.sin(2 * np.pi * 1.25 * t)
         (iv,) = detect_repetition(t, area, [(20.0, 26.0)]).intervals
         assert iv.frequency_hz == pytest.approx(1.25, rel=0.03) and abs(iv.cycles - 7.5) <= 1
+
+
+# ---- the cycles' extremes: held levels at the ends, wobbles, noise (issue 19, session 5)
+
+
+def grasped_twists(t, rng, *, s0, freq, n_cycles, hold_s=1.8, noise=1e-4):
+    """Area of a grip that closes on an object, holds, twists and is released, m².
+
+    The aperture closes from 0.9 to 0.3 at ``s0 - hold_s``, oscillates by +-0.12 about 0.3
+    from ``s0`` for ``n_cycles`` cycles (sin: up first), holds, and opens at the end; the
+    area grows with the square of the aperture, so the held grip sits below the twists'
+    mid level (by a quarter of their half swing) and above their troughs. Returns the area
+    and the (start, end) of the manipulation phase.
+    """
+    s1 = s0 + n_cycles / freq
+    g, r = s0 - hold_s, s1 + 0.4
+    ap = np.interp(t, [0.0, g - 0.4, g, r, r + 0.4, t[-1]], [0.9, 0.9, 0.3, 0.3, 0.9, 0.9])
+    on = (t >= s0) & (t <= s1)
+    ap = ap + np.where(on, 0.12 * np.sin(2 * np.pi * freq * (t - s0)), 0.0)
+    return 1e-2 * ap**2 + rng.normal(0.0, noise, t.size), (g, r)
+
+
+@pytest.mark.parametrize(("freq", "n_cycles"), [(0.46, 5), (0.6, 5), (1.4, 15)])
+def test_a_held_grip_before_the_twists_is_not_a_cycle(freq, n_cycles):
+    # The grip held between the grasp and the first twist is an extreme of the smoothed area
+    # (the closure is higher, the first twist too), half a swing from the twists' extremes:
+    # it must neither add a cycle nor start the interval a cycle early.
+    t = np.arange(0, 40, 0.01)
+    for seed in range(3):
+        rng = np.random.default_rng(100 + seed)
+        s0 = 10.0
+        area, phase = grasped_twists(t, rng, s0=s0, freq=freq, n_cycles=n_cycles)
+        (iv,) = detect_repetition(t, area, [phase]).intervals
+        assert iv.cycles == n_cycles  # n peaks and n troughs: the held grip is not one
+        assert abs(iv.start - s0) < 0.15 / freq
+        assert abs(iv.end - (s0 + n_cycles / freq)) < 0.3 / freq
+        assert iv.frequency_hz == pytest.approx(freq, rel=0.02)
+
+
+def test_noise_of_a_still_hold_between_grasp_and_release_is_not_repetition():
+    # A short hold (1.6-2.2 s) between the grasp's closure and the release's opening: the
+    # smoothed sensor noise has peaks and troughs at a few Hz, but they swing about one noise
+    # s.d., a twist many.
+    t = np.arange(0, 12, 0.01)
+    # Of 2000 such holds (seeds 200-2199) the rule without the noise comparison reported 14,
+    # these (0.7 %, as on bench_segmentation's Monte-Carlo: 2 holds in about 440).
+    for seed in (131, 303, 348, 382, 569, 716, 737, 791, 1160, 1220, 1475, 1497, 1843, 1988):
+        rng = np.random.default_rng(200 + seed)
+        g = 4.0
+        r = g + rng.uniform(1.6, 2.2)
+        ap = np.interp(t, [0.0, g - 0.4, g, r, r + 0.5, 12.0], [0.9, 0.9, 0.3, 0.3, 0.9, 0.9])
+        area = 1e-2 * ap**2 + rng.normal(0.0, 1e-4, t.size)
+        rep = detect_repetition(t, area, [(g, r)])
+        assert rep.intervals == (), (seed, rep.intervals)
+    # ... while twists of one noise s.d. times 10 in the same hold are found.
+    on = (t >= g + 0.2) & (t <= g + 0.2 + 4 / 2.5)
+    twist = np.where(on, 1e-3 * np.sin(2 * np.pi * 2.5 * (t - g - 0.2)), 0.0)
+    (iv,) = detect_repetition(t, area + twist, [(g, r)]).intervals
+    assert iv.cycles == 4
+
+
+def test_a_wobble_of_the_open_hand_in_a_regrip_pause_is_not_a_cycle():
+    # 6 strokes at 1.2 Hz; during a 1 s regrip pause (hand open) the hand closes a little and
+    # opens again (0.4 of a swing): one open level, not a further cycle.
+    rng = np.random.default_rng(11)
+    t = np.arange(0, 20, 0.01)
+    pulses, end, period = pulse_train(t, 5.1, 1.2, 6, pauses=[(2, 1.0)])
+    # The pause follows stroke 2's opening: the open plateau spans about 7.2-8.4 s.
+    k = 5.1 + 2 * period + 0.88 * period + 0.5
+    dip = 0.4 * 4e-4 * np.exp(-0.5 * ((t - k) / 0.12) ** 2)
+    grasp = 12e-4 + 8e-4 * ((t < 4.8) | (t > end + 0.2))
+    area = held_area(t, rng, base=0.0) + grasp + pulses - dip
+    (iv,) = detect_repetition(t, area, [(5.0, end)]).intervals
+    assert iv.cycles == 6
+    assert iv.frequency_hz == pytest.approx(1.0 / period, rel=0.03)

@@ -46,9 +46,16 @@ of a fast twist) then no longer fit the phase. A phase of duration D resolves on
    ``evidence`` says which agreed.
 3. The cycles are counted on the signal: peaks and troughs of the area smoothed below 3 f,
    of prominence at least ``extreme_fraction`` of the interval's range, extended to
-   neighbours that follow within a period plus ``max_pause_s`` (a regrip between twists);
-   at least P_min of them are needed. The frequency is 1 / the mean crossing spacing, pauses
-   (spacings over ``pause_factor`` times the lower quartile) left out.
+   neighbours that follow within a period plus ``max_pause_s`` (a regrip between twists),
+   then chained so that peaks and troughs alternate (:func:`_cycle_chain`: a reversal under
+   ``wobble_fraction`` of the typical swing is a wobble of one held level, a larger one a
+   missed extreme; an end extreme short of ``edge_swing_fraction`` of the next swing is the
+   grip held before or after the twists, not a cycle); the cycles are the peaks or the
+   troughs, whichever are more, at least P_min, and their median swing must be
+   ``min_swing_to_noise`` times the noise s.d. The frequency is 1 / the mean crossing
+   spacing, pauses (spacings over ``pause_factor`` times the lower quartile) left out; the
+   interval runs from half a period before the first crossing of the mid level to half a
+   period after the last.
 
 The paper's spectrogram is still computed in both methods (for the plots of Fig. 12/13);
 ``method="paper"`` reports its intervals as before.
@@ -152,6 +159,20 @@ class RepetitionConfig:
     max_cycle_cv : float
         [ours] "cycles": largest coefficient of variation of the cycle durations (pauses left
         out); a person's twists vary by several percent, noise crossings by about 50 %.
+    edge_swing_fraction : float
+        [ours] "cycles": an extreme at an end of the cycles whose swing to its neighbour is
+        less than this fraction of the neighbour's next swing is a level held before or after
+        the twisting (half a swing from the twists' extremes), not a cycle's extreme.
+    min_swing_to_noise : float
+        [ours] "cycles": the cycles' median swing must be at least this many times the noise
+        s.d. below the smoothing cut-off (the robust s.d. of the area above the cut-off in the
+        phase, scaled as white noise to the band below it): a twist moves the fingertips far
+        beyond the sensor noise, while a still hold's smoothed noise has extremes too.
+    wobble_fraction : float
+        [ours] "cycles": a reversal of the smoothed area smaller than this fraction of the
+        median peak-to-trough swing is a wobble of one held level (not a cycle's extreme);
+        a larger one between two peaks (troughs) is a cycle's extreme that fell short of the
+        peak detector's prominence, and counts.
     min_samples_per_cycle : float
         [ours] "cycles": frequencies above fs / this are not analysed (a cycle's extremes
         and crossings need several samples; near the Nyquist frequency noise looks periodic).
@@ -190,6 +211,9 @@ class RepetitionConfig:
     edge_margin_s: float = 0.3
     max_pause_s: float = 1.0
     max_cycle_cv: float = 0.3
+    edge_swing_fraction: float = 0.8
+    min_swing_to_noise: float = 7.0
+    wobble_fraction: float = 0.5
     min_samples_per_cycle: float = 6.0
     frequency_step: float = 0.03
 
@@ -731,7 +755,8 @@ def _extremes(xs: np.ndarray, fs: float, f: float, prominence: float):
 def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     """Cycle durations, s: spacings of the upward and of the downward crossings of the level
     halfway between the peaks and the troughs (sharper in time than the extremes, which lie
-    anywhere on a plateau), pauses left out.
+    anywhere on a plateau), pauses left out; and the crossings themselves, in samples of
+    ``xs`` (sorted, first of close crossings only).
 
     The level follows the extremes (a straight line through the peaks' values and one through
     the troughs'), so that a slow drift of the area does not move the crossings. A spacing
@@ -739,7 +764,7 @@ def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     and does not count.
     """
     if pk.size == 0 or tr.size == 0:
-        return np.zeros(0)
+        return np.zeros(0), np.zeros(0)
     i = np.arange(xs.size, dtype=float)
 
     def line(idx):  # straight line through the extremes' values (constant for one)
@@ -754,16 +779,102 @@ def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     k = np.flatnonzero(np.sign(d[1:]) != np.sign(d[:-1]))
     tc = (k + d[k] / (d[k] - d[k + 1])) / fs  # linear interpolation of the crossing
     rising = d[k + 1] > d[k]
-    gaps = []
+    gaps, kept = [], []
     for sel in (rising, ~rising):
         c = tc[sel]
         if c.size > 1:  # noise may cross twice on one edge: keep the first of close crossings
             c = c[np.concatenate(([True], np.diff(c) > 0.25 / f_spec))]
         gaps.append(np.diff(c))
+        kept.append(c)
     g = np.concatenate(gaps)
+    crossings = lo + fs * np.sort(np.concatenate(kept))
     if g.size == 0:
-        return g
-    return g[g <= pause_factor * np.percentile(g, 25)]
+        return g, crossings
+    return g[g <= pause_factor * np.percentile(g, 25)], crossings
+
+
+def _cycle_chain(xs, ext, is_pk, cfg):
+    """The cycles' extremes: an alternating sequence of peaks and troughs.
+
+    Parameters
+    ----------
+    xs : (m,) float
+        The smoothed area, m².
+    ext : (k,) int
+        Sorted indices of its extremes (peaks and troughs) in the interval.
+    is_pk : (k,) bool
+        Which of them are peaks.
+
+    Returns
+    -------
+    chain : (c,) int
+        Sorted indices of the cycles' extremes (peaks and troughs alternate).
+    chain_is_pk : (c,) bool
+
+    Notes
+    -----
+    A twist swings the grip between two levels (closed while turning, open while returning),
+    so the cycles' extremes alternate, each a swing from the last. The extremes are taken in
+    order with a hysteresis of ``wobble_fraction`` of the typical (median) peak-to-trough
+    swing: a reversal smaller than that is a wobble of one held level (e.g. the hand open
+    during a regrip pause) and is passed over, the more extreme of the level's points kept;
+    between two extremes of one kind, a reversal at least that large is a cycle's extreme
+    that fell short of the peak detector's prominence, and is put in. Then, at each end, an
+    extreme whose swing to its neighbour is less than ``edge_swing_fraction`` of the
+    neighbour's next swing is a level the grip holds before or after twisting (near the
+    twists' mid level, about half a swing from their extremes), not the extreme of a cycle,
+    and is dropped. A loop over the few extremes of one interval, not over frames.
+    """
+    if ext.size < 2:
+        return ext, is_pk
+    v = xs[ext]
+    alt = is_pk[1:] != is_pk[:-1]
+    typical = float(np.median(np.abs(np.diff(v))[alt])) if alt.any() else 0.0
+    h = cfg.wobble_fraction * typical
+    # 1. Alternation: between two extremes of one kind, a missed opposite one is put in when
+    #    it reverses by at least h; otherwise the two are one held level (the more extreme
+    #    point kept).
+    chain, kinds = [int(ext[0])], [bool(is_pk[0])]
+    for j, pk_j in zip(ext[1:], is_pk[1:], strict=True):
+        j, pk_j = int(j), bool(pk_j)
+        if pk_j != kinds[-1]:
+            chain.append(j)
+            kinds.append(pk_j)
+            continue
+        sign = 1.0 if pk_j else -1.0
+        k = chain[-1] + int(np.argmin(sign * xs[chain[-1] : j + 1]))
+        depth = min(sign * (xs[chain[-1]] - xs[k]), sign * (xs[j] - xs[k]))
+        if typical > 0.0 and depth >= h:
+            chain += [k, j]
+            kinds += [not pk_j, pk_j]
+        elif sign * xs[j] > sign * xs[chain[-1]]:
+            chain[-1] = j
+    c, kp = list(chain), list(kinds)
+    # 2. Wobbles: the smallest swing between two inner extremes, while it is below h, is
+    #    taken out (both its extremes; each neighbour keeps the more extreme point of its
+    #    level), so that the chain still alternates.
+    while len(c) >= 4:
+        sw = np.abs(np.diff(xs[np.array(c)]))[1:-1]
+        i = int(np.argmin(sw)) + 1 if sw.size else -1
+        if i < 0 or not sw[i - 1] < h:
+            break
+        for keep_at, drop in ((i - 1, i + 1), (i + 2, i)):
+            sign = 1.0 if kp[keep_at] else -1.0
+            if sign * xs[c[drop]] > sign * xs[c[keep_at]]:
+                c[keep_at] = c[drop]
+        del c[i : i + 2], kp[i : i + 2]
+    c, kp = np.array(c, dtype=int), np.array(kp, dtype=bool)
+
+    def swing(i, j):
+        return abs(float(xs[c[i]] - xs[c[j]]))
+
+    # 3. The ends: a held level, short of the neighbour's next swing, is dropped.
+    lo, hi = 0, c.size - 1
+    while hi - lo >= 2 and swing(lo, lo + 1) < cfg.edge_swing_fraction * swing(lo + 1, lo + 2):
+        lo += 1
+    while hi - lo >= 2 and swing(hi, hi - 1) < cfg.edge_swing_fraction * swing(hi - 1, hi - 2):
+        hi -= 1
+    return c[lo : hi + 1], kp[lo : hi + 1]
 
 
 def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, f_max, cfg):
@@ -819,11 +930,26 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, f_max, cfg):
     # phase's end has its lowest point anywhere on it) by up to the edge margin.
     allow = int(round(min(0.25 * period, cfg.edge_margin_s) * fs))
     keep = keep[(keep >= i0 - a - allow) & (keep <= i1 - 1 - a + allow)]
-    pk, tr = np.intersect1d(pk, keep), np.intersect1d(tr, keep)
+    chain, is_pk = _cycle_chain(xs, keep, np.isin(keep, pk), cfg)
+    pk, tr = chain[is_pk], chain[~is_pk]
     cycles = max(pk.size, tr.size)
     if cycles < cfg.p_min:
         return f"only {cycles} cycles in the signal (< {cfg.p_min:g}): not reported"
-    gaps = _crossing_gaps(xs, pk, tr, fs, f_spec, cfg.pause_factor)
+    # A twist moves the fingertips far beyond the sensor noise: the cycles' typical swing is
+    # compared with the s.d. that the area's fluctuation above the smoothing band (sensor noise
+    # and tremor; robust s.d. in the phase), taken as white, has below it. The wiggles of
+    # smoothed noise that pass for extremes swing 1-5 times that s.d.; twists, 10 and more.
+    resid = (x[a : b + 1] - xs)[i0 - a : i1 - a]
+    nyquist = 0.5 * fs
+    noise = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
+    noise *= np.sqrt(f_cut / max(nyquist - f_cut, 1e-12 * nyquist))
+    swing = float(np.median(np.abs(np.diff(xs[chain]))))
+    if noise > 0.0 and swing < cfg.min_swing_to_noise * noise:
+        return (
+            f"the cycles swing {swing / noise:.1f} times the noise s.d. "
+            f"(< {cfg.min_swing_to_noise:g}): not reported"
+        )
+    gaps, crossings = _crossing_gaps(xs, pk, tr, fs, f_spec, cfg.pause_factor)
     if gaps.size == 0:
         return "no level crossings between the extremes: not reported"
     f_ext = float(1.0 / gaps.mean())
@@ -852,10 +978,16 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, f_max, cfg):
         if r >= cfg.acf_min and abs(f_a - f_spec) <= tol:
             evidence.append(f"autocorrelation of the {name} (r = {r:.2f} at {f_a:.2f} Hz)")
             r_best = r if r_best is None else max(r, r_best)
-    idx = np.concatenate([pk, tr])
-    quarter = int(round(0.25 * fs / f_ext))
-    start = float(t[max(a + int(idx.min()) - quarter, i0)])
-    end = float(t[min(a + int(idx.max()) + quarter, i1 - 1)])
+    # The ends: half a period before the first crossing of the mid level and after the last
+    # (a sinusoid's extreme lies a quarter period from its crossings, but a twist's closed or
+    # open extreme lies anywhere on a plateau, e.g. the grip held closed before the first
+    # stroke; the crossing is where the first swing is under way), never beyond the
+    # outermost extremes' quarter period.
+    half, quarter = 0.5 * fs / f_ext, 0.25 * fs / f_ext
+    s_i = max(float(crossings[0]) - half, float(chain[0]) - quarter)
+    e_i = min(float(crossings[-1]) + half, float(chain[-1]) + quarter)
+    start = float(t[min(max(a + int(round(s_i)), i0), i1 - 1)])
+    end = float(t[max(min(a + int(round(e_i)), i1 - 1), i0)])
     return RepetitiveInterval(
         start=start,
         end=end,
