@@ -22,7 +22,8 @@ without repetition cycling through carrying (cylinder, N-task), insertion (stick
 object with three times the usual tremor and sway. The range images are rendered at 160 × 120
 (the repetition analysis never reads them).
 
-Seeds: 2000000+ were used for tuning; 2100000+ are the evaluation seeds (issue 19).
+Seeds: 2000000+ were used for tuning; 2100000+ were the evaluation seeds of issue 19's first
+session, 4100000+ (simulated once, 2026-12-22) those of its second (the cycle chain).
 """
 
 from __future__ import annotations
@@ -162,7 +163,7 @@ def score(rows: list[tuple[str, list, list]]) -> dict:
     """TP/FP/FN over true repetitions; frequency error and cycles of the found ones."""
     tp = fp = fn = 0
     neg_fp = 0
-    ferr, cyc_ok = [], 0
+    ferr, cyc_ok, dstart = [], 0, []
     for kind, truth, found in rows:
         used = set()
         for tr in truth:
@@ -178,6 +179,7 @@ def score(rows: list[tuple[str, list, list]]) -> dict:
             used.update(hits)
             best = max(hits, key=lambda i: found[i]["end"] - found[i]["start"])
             ferr.append(abs(found[best]["frequency_hz"] / tr["frequency_hz"] - 1.0))
+            dstart.append(min(found[i]["start"] for i in hits) - tr["start_time"])
             cyc_ok += abs(sum(found[i]["cycles"] for i in hits) - tr["cycles"]) <= 1.0
         extra = len(found) - len(used)
         fp += extra
@@ -191,6 +193,8 @@ def score(rows: list[tuple[str, list, list]]) -> dict:
         "ferr_median": statistics.median(ferr) if ferr else float("nan"),
         "cycles_ok": cyc_ok,
         "neg_fp": neg_fp,
+        "start_abs_median": statistics.median(np.abs(dstart)) if dstart else float("nan"),
+        "start_abs_p90": float(np.percentile(np.abs(dstart), 90)) if dstart else float("nan"),
     }
 
 
@@ -249,7 +253,8 @@ def main(argv=None) -> int:
         print(
             f"{name:15s}: TP {s['tp']} FP {s['fp']} FN {s['fn']} F1 {s['f1']:.3f}; frequency "
             f"error median {100 * s['ferr_median']:.2f} %; cycles within +-1: "
-            f"{s['cycles_ok']}/{s['tp']}; tasks without repetition with a detection: "
+            f"{s['cycles_ok']}/{s['tp']}; start |error| median {s['start_abs_median']:.2f} s, "
+            f"p90 {s['start_abs_p90']:.2f} s; tasks without repetition with a detection: "
             f"{s['neg_fp']}/{n_o}  ({time.perf_counter() - t1:.1f} s)"
         )
     if skipped:

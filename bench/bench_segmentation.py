@@ -42,7 +42,7 @@ def median_time(fn, repeats):
 
 
 def match_repetition(rep, truth):
-    tp, used, ferr, cyc = 0, set(), [], []
+    tp, used, ferr, cyc, dstart = 0, set(), [], [], []
     for iv in rep.intervals:
         hits = [k for k, (s0, s1, _) in enumerate(truth) if iv.start < s1 and iv.end > s0]
         hits = [k for k in hits if k not in used]
@@ -52,9 +52,10 @@ def match_repetition(rep, truth):
             tp += 1
             ferr.append(abs(iv.frequency_hz - f) / f)
             cyc.append(iv.cycles - f * (s1 - s0))
+            dstart.append(iv.start - s0)
     fp = len(rep.intervals) - tp
     fn = len(truth) - tp
-    return tp, fp, fn, ferr, cyc
+    return tp, fp, fn, ferr, cyc, dstart
 
 
 def natural_profiles(seeds, work: Path, *, verbose: bool = False) -> list[dict]:
@@ -276,18 +277,19 @@ def main():
         )
         print(f"grasp |error| median {np.median(ge):.3f} s, p90 {np.percentile(ge, 90):.3f} s")
         print(f"release |error| median {np.median(re):.3f} s, p90 {np.percentile(re, 90):.3f} s")
-    tp, fp, fn, ferr, cyc = match_repetition(rep, task["repetitive"])
+    tp, fp, fn, ferr, cyc, dstart = match_repetition(rep, task["repetitive"])
     cyc = np.abs(cyc)
     print(
         f"repetition: tp {tp} fp {fp} fn {fn}, frequency error median {np.median(ferr):.3%}, "
-        f"cycles within +-1: {np.mean(cyc <= 1.0):.0%}"
+        f"cycles within +-1: {np.mean(cyc <= 1.0):.0%}, start |error| median "
+        f"{np.median(np.abs(dstart)):.2f} s, p90 {np.percentile(np.abs(dstart), 90):.2f} s"
     )
 
     # Monte-Carlo over random short tasks (N = 1..4, screwing, aborted reaches, held at end).
     rng = np.random.default_rng(7)
     trials, exact, errs = 200, 0, []
     rtp = rfp = rfn = 0
-    rferr, rcyc = [], []
+    rferr, rcyc, rstart = [], [], []
     for _ in range(trials):
         tk = make_task(
             rng,
@@ -307,10 +309,11 @@ def main():
                 if s.release_time is not None
             ]
         rp = detect_repetition(pr.t, pr.area, [s.manipulation for s in sg.subtasks])
-        a, b, c, fe, cy = match_repetition(rp, tk["repetitive"])
+        a, b, c, fe, cy, ds = match_repetition(rp, tk["repetitive"])
         rtp, rfp, rfn = rtp + a, rfp + b, rfn + c
         rferr += fe
         rcyc += cy
+        rstart += ds
     errs = np.abs(errs)
     f1 = 2 * rtp / max(2 * rtp + rfp + rfn, 1)
     print(
@@ -319,7 +322,9 @@ def main():
     )
     print(
         f"Monte-Carlo repetition: tp {rtp} fp {rfp} fn {rfn} F1 {f1:.3f}; frequency error median "
-        f"{np.median(rferr):.2%}; cycles within +-1: {np.mean(np.abs(rcyc) <= 1):.0%}"
+        f"{np.median(rferr):.2%}; cycles within +-1: {np.mean(np.abs(rcyc) <= 1):.0%}; start "
+        f"|error| median {np.median(np.abs(rstart)):.2f} s, p90 "
+        f"{np.percentile(np.abs(rstart), 90):.2f} s"
     )
 
 
