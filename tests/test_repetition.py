@@ -402,3 +402,20 @@ def test_a_wobble_of_the_open_hand_in_a_regrip_pause_is_not_a_cycle():
     (iv,) = detect_repetition(t, area, [(5.0, end)]).intervals
     assert iv.cycles == 6
     assert iv.frequency_hz == pytest.approx(1.0 / period, rel=0.03)
+
+
+def test_twists_with_two_regrip_pauses_agree_with_the_spectrum_that_sees_the_pauses():
+    # 5 strokes at 1.2 Hz with regrip pauses of 0.9 s and 0.6 s after the second and third:
+    # the windows of three cycles span the pauses, so the spectral frequency lies near the
+    # rate with the pauses, while the crossings' rate leaves them out; both describe the same
+    # twists (compared only without the pauses, the two disagreed and nothing was reported).
+    t = np.arange(0, 20, 0.01)
+    pulses, end, period = pulse_train(t, 5.1, 1.2, 5, pauses=[(1, 0.9), (2, 0.6)])
+    grasp = 12e-4 + 8e-4 * ((t < 4.8) | (t > end + 0.2))
+    for seed in (12, 13):
+        area = held_area(t, np.random.default_rng(seed), base=0.0) + grasp + pulses
+        rep = detect_repetition(t, area, [(5.0, end)])
+        (iv,) = rep.intervals
+        assert iv.cycles == 5
+        assert iv.frequency_hz == pytest.approx(1.0 / period, rel=0.03)
+        assert "with the pauses" not in " ".join(rep.warnings)

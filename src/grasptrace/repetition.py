@@ -53,7 +53,8 @@ of a fast twist) then no longer fit the phase. A phase of duration D resolves on
    grip held before or after the twists, not a cycle); the cycles are the peaks or the
    troughs, whichever are more, at least P_min, and their median swing must be
    ``min_swing_to_noise`` times the noise s.d. The frequency is 1 / the mean crossing
-   spacing, pauses (spacings over ``pause_factor`` times the lower quartile) left out; the
+   spacing, pauses (spacings over ``pause_factor`` times the lower quartile) left out (the
+   spectral frequency, which sees the pauses, must lie between it and the rate with them); the
    interval runs from half a period before the first crossing of the mid level to half a
    period after the last.
 
@@ -755,8 +756,8 @@ def _extremes(xs: np.ndarray, fs: float, f: float, prominence: float):
 def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     """Cycle durations, s: spacings of the upward and of the downward crossings of the level
     halfway between the peaks and the troughs (sharper in time than the extremes, which lie
-    anywhere on a plateau), pauses left out; and the crossings themselves, in samples of
-    ``xs`` (sorted, first of close crossings only).
+    anywhere on a plateau), pauses left out; the crossings themselves, in samples of ``xs``
+    (sorted, first of close crossings only); and all the spacings, pauses included.
 
     The level follows the extremes (a straight line through the peaks' values and one through
     the troughs'), so that a slow drift of the area does not move the crossings. A spacing
@@ -764,7 +765,7 @@ def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     and does not count.
     """
     if pk.size == 0 or tr.size == 0:
-        return np.zeros(0), np.zeros(0)
+        return np.zeros(0), np.zeros(0), np.zeros(0)
     i = np.arange(xs.size, dtype=float)
 
     def line(idx):  # straight line through the extremes' values (constant for one)
@@ -789,8 +790,8 @@ def _crossing_gaps(xs, pk, tr, fs, f_spec, pause_factor):
     g = np.concatenate(gaps)
     crossings = lo + fs * np.sort(np.concatenate(kept))
     if g.size == 0:
-        return g, crossings
-    return g[g <= pause_factor * np.percentile(g, 25)], crossings
+        return g, crossings, g
+    return g[g <= pause_factor * np.percentile(g, 25)], crossings, g
 
 
 def _cycle_chain(xs, ext, is_pk, cfg):
@@ -949,7 +950,7 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, f_max, cfg):
             f"the cycles swing {swing / noise:.1f} times the noise s.d. "
             f"(< {cfg.min_swing_to_noise:g}): not reported"
         )
-    gaps, crossings = _crossing_gaps(xs, pk, tr, fs, f_spec, cfg.pause_factor)
+    gaps, crossings, all_gaps = _crossing_gaps(xs, pk, tr, fs, f_spec, cfg.pause_factor)
     if gaps.size == 0:
         return "no level crossings between the extremes: not reported"
     f_ext = float(1.0 / gaps.mean())
@@ -961,10 +962,15 @@ def _confirm(t, x, roll, i0, i1, s, e, f_spec, resolution, f_max, cfg):
             f"the area's cycles vary by {100 * cv:.0f} % (> {100 * cfg.max_cycle_cv:.0f} %): "
             "not reported"
         )
-    if not (abs(f_ext - f_spec) <= tol and f_ext <= f_max):
-        # The cycles are counted on these extremes: they must follow the spectral rhythm.
+    # The cycles are counted on these extremes: they must follow the spectral rhythm. The
+    # spectrum sees the regrip pauses as part of the rhythm, the crossings' rate leaves them
+    # out: the spectral frequency must lie between the rate with the pauses and the rate
+    # without them (the same when there is no pause), within the tolerance.
+    f_all = float(1.0 / all_gaps.mean())
+    if not (f_all - tol <= f_spec <= f_ext + tol and f_ext <= f_max):
         return (
-            f"the area's extremes give {f_ext:.2f} Hz, not within {tol:.2f} Hz of it: not reported"
+            f"the area's extremes give {f_ext:.2f} Hz ({f_all:.2f} Hz with the pauses), not "
+            f"within {tol:.2f} Hz of it: not reported"
         )
     evidence = [f"{cycles} cycles of the area at {f_ext:.2f} Hz"]
     r_best = None
