@@ -20,9 +20,13 @@ robot.robot_grasps_from_hand). Per gripper and per subtask whose object the hand
   checked against the TRUE object (deepest penetration of its points into a pad or the palm,
   exact box distances) and the true table (z = 0): what a robot would meet;
 - force closure (as computed on the estimated object) and ε;
-- closing axis: the angle, in the world (the object's estimated frame may differ from the
-  true one by a symmetry of the object), between the grasp's closing axis and the one of the
-  true hand's grasp, ignoring its sign.
+- closing axis, ignoring its sign, two ways (BENCHMARKS.md, issue 18, says which one the
+  done-when means): in the WORLD at the grasp (the made grasp's axis turned by the ESTIMATED
+  object pose before the move, the true hand's by the TRUE one: the direction a robot would
+  squeeze in, against where the person squeezed), and in the OBJECT frame (both axes as
+  closing_axis_object: where on the object the pads press; an object localized turned by a
+  near symmetry gives a large object-frame error while the world axes agree, and a pose
+  error in rotation moves the world axis while the object-frame one agrees).
 
 Time: robot_grasps per subtask (both grippers, one call), measured inside analyze.
 """
@@ -139,6 +143,14 @@ def evaluate(path: pathlib.Path) -> dict:
                 if t.made:
                     true_axis_W = T0[:3, :3] @ t.closing_axis_object
                     e["axis_error_deg"] = closing_axis_angle_deg(axis_W, true_axis_W)
+                    e["axis_error_object_deg"] = closing_axis_angle_deg(
+                        g.closing_axis_object, t.closing_axis_object
+                    )
+                    # how far the localized object is turned from the true one (a turn
+                    # about a symmetry axis is not seen by the range data)
+                    e["pose_rotation_error_deg"] = float(
+                        np.degrees(rotation_angle(st.T_before[:3, :3].T @ T0[:3, :3]))
+                    )
             if t.made:
                 e["true_force_closure"] = t.force_closure
             row["grippers"][name] = e
@@ -157,9 +169,10 @@ def summarize(results: list[dict]) -> list[str]:
     lines = [f"{len(results)} recordings, {len(rows)} subtasks, {len(moved)} whose object the"
              " hand moved", ""]  # fmt: skip
     lines.append("| gripper | made | pen. > 1 mm (true object) | pen. > 0.05 mm / median / max |"
-                 " below table (true) | force closure | ε median | axis ≤ 20° |"
-                 " axis error median / p90 | true hand made |")  # fmt: skip
-    lines.append("|---|---|---|---|---|---|---|---|---|---|")
+                 " below table (true) | force closure | ε median | axis ≤ 20° (world) |"
+                 " axis error (world) median / p90 | axis ≤ 20° (object frame) |"
+                 " axis error (object frame) median / p90 | true hand made |")  # fmt: skip
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     reasons: dict[str, collections.Counter] = {}
     per_leaf: dict[str, dict[str, list]] = collections.defaultdict(
         lambda: collections.defaultdict(list)
@@ -174,6 +187,8 @@ def summarize(results: list[dict]) -> list[str]:
         fc = [e for e in made if e["force_closure"]]
         axes = [e["axis_error_deg"] for e in made if "axis_error_deg" in e]
         within = [a for a in axes if a <= 20.0]
+        axes_o = [e["axis_error_object_deg"] for e in made if "axis_error_object_deg" in e]
+        within_o = [a for a in axes_o if a <= 20.0]
         eps = [e["epsilon"] for e in made]
         true_made = [e for e in es if e["true_made"]]
         n = max(len(es), 1)
@@ -186,7 +201,10 @@ def summarize(results: list[dict]) -> list[str]:
             f" {statistics.median(eps) if eps else float('nan'):.3f} |"
             f" {len(within)}/{len(axes)} ({100 * len(within) / max(len(axes), 1):.1f} %) |"
             f" {statistics.median(axes) if axes else float('nan'):.1f}° /"
-            f" {pct(axes, 90):.1f}° | {len(true_made)}/{len(es)} |"
+            f" {pct(axes, 90):.1f}° |"
+            f" {len(within_o)}/{len(axes_o)} ({100 * len(within_o) / max(len(axes_o), 1):.1f} %) |"
+            f" {statistics.median(axes_o) if axes_o else float('nan'):.1f}° /"
+            f" {pct(axes_o, 90):.1f}° | {len(true_made)}/{len(es)} |"
         )
         reasons[name] = collections.Counter(
             (r["leaf"], e["reason"].split(":")[0][:90]) for r in moved
@@ -196,7 +214,8 @@ def summarize(results: list[dict]) -> list[str]:
             e = r["grippers"][name]
             per_leaf[r["leaf"]][name].append(e)
     lines += ["", "Per leaf (made / moved; force closure among made; axis ≤ 20° among made"
-              " with a true-hand grasp):", "", "| leaf | " + " | ".join(GRIPPERS) + " |",
+              " with a true-hand grasp, world / object frame):", "",
+              "| leaf | " + " | ".join(GRIPPERS) + " |",
               "|---|" + "---|" * len(GRIPPERS)]  # fmt: skip
     for leaf in sorted(per_leaf):
         cells = []
@@ -205,8 +224,9 @@ def summarize(results: list[dict]) -> list[str]:
             made = [e for e in es if e["made"]]
             fc = sum(e["force_closure"] for e in made)
             ax = [e["axis_error_deg"] for e in made if "axis_error_deg" in e]
+            ax_o = [e["axis_error_object_deg"] for e in made if "axis_error_object_deg" in e]
             cells.append(f"{len(made)}/{len(es)}, fc {fc}, axis {sum(a <= 20 for a in ax)}/"
-                         f"{len(ax)}")  # fmt: skip
+                         f"{len(ax)} / {sum(a <= 20 for a in ax_o)}/{len(ax_o)}")  # fmt: skip
         lines.append(f"| {leaf} | " + " | ".join(cells) + " |")
     for name in GRIPPERS:
         if reasons[name]:

@@ -116,8 +116,10 @@ def main() -> int:
                     continue
                 for name, e in r["grippers"].items():
                     axis = e.get("axis_error_deg", float("nan"))
+                    axis_o = e.get("axis_error_object_deg", float("nan"))
                     what = (f"pen {1000 * e['penetration_true_m']:.1f} mm fc {e['force_closure']}"
-                            f" eps {e['epsilon']:.3f} axis {axis:.1f}"
+                            f" eps {e['epsilon']:.3f} axis W {axis:.1f} O {axis_o:.1f}"
+                            f" pose rot {e.get('pose_rotation_error_deg', float('nan')):.1f}"
                             if e["made"] else f"FAIL {e['reason'][:140]}")  # fmt: skip
                     true = "true made" if e["true_made"] else f"true FAIL {e['true_reason'][:60]}"
                     print(f"{r['recording'][6:]:52s} {name[:5]} {what} | {true}")
