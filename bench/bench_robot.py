@@ -6,8 +6,8 @@ Run:  taskset -c 0 .venv/bin/python bench/bench_robot.py --work DIR [--tag TAG] 
        --seed 2200000 --work DIR``; without --work a small suite of --leaf-n per leaf is
        simulated from --seed)
 Seeds (BENCHMARKS.md, issue 18): tuning 2300000+ (tools/tuning/robot_dev.py); development
-(looked at) 2200000+, 4270000+, 4280000+, 4290000+; the third session's fresh evaluation
-4310000+. A new evaluation needs a range never simulated before.
+(looked at) 2200000+, 4270000+, 4280000+, 4290000+, 4310000+; the fourth session's fresh
+evaluation 4860000+. A new evaluation needs a range never simulated before.
 
 For each recording: analyze it (the robot grasps are made in Pass 2 from the re-oriented,
 measured hand and the localized object), and compute the robot grasps of the TRUE hand on the
