@@ -8,7 +8,9 @@ for each variant and prints leaf and power/precision accuracy, and the orientati
 against the truth before and after the correction. Tuning seeds only (2800000+ for issue 16).
 
     PYTHONPATH=src .venv/bin/python tools/tuning/tune_reorient.py --root /tmp/issue16/tune \
-        --variants "paper;estimate;estimate prior_deg=4"
+        --variants "paper;estimate;estimate prior_deg=4" [--terms]
+
+``--terms`` decomposes the estimate's energy at the estimate and at the true correction.
 """
 
 from __future__ import annotations
@@ -116,6 +118,50 @@ def run(e: dict, config: Config, opts: dict | None = None):
     return g.label, angle(e["E"]), angle(C @ e["E"]), dt, g.reorientation
 
 
+def energy_terms(entries: list[dict], config: Config) -> None:
+    """Which term of the estimate's energy stands against the truth (issue 16, third round).
+
+    For every touched grasp: the contact, penetration and prior terms at the estimate and at
+    the true correction (the inverse of the tracker's error), and how often each term is
+    larger at the truth; printed for the grasps left more than 3° off.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from grasptrace import correction
+
+    cc, w = config.search.correction, config.search.weight_array
+    c = cc.contact_radius
+    rows = []
+    for e in entries:
+        if not e["touched"]:
+            continue
+        reo = correction.estimate_correction(
+            e["seg"], e["pivot"], e["points"], config=cc, weights=w, touched=True
+        )
+        W = np.stack([Rotation.from_matrix(reo.R).as_rotvec(),
+                      Rotation.from_matrix(e["E"].T).as_rotvec()])  # fmt: skip
+        geo = correction._Geometry(e["seg"], e["pivot"], e["points"])
+        D = geo.distances(W, geo.pools(W, c), c)
+        Df = np.where(np.isfinite(D), D, c)
+        con = np.sum(w * (np.clip(Df, 0, c) / c) ** 2, axis=1)
+        pen = np.sum((np.maximum(-Df, 0) / cc.penetration_scale) ** 2, axis=1)
+        pr = correction._prior(W, cc)
+        rows.append((angle(reo.R @ e["E"]), *(con[1] - con[0], pen[1] - pen[0], pr[1] - pr[0]),
+                     (con + pen + pr)[1] - (con + pen + pr)[0], reo.angle_deg,
+                     np.degrees(np.linalg.norm(W[1]))))  # fmt: skip
+    R = np.array(rows)
+    big = R[:, 0] > 3.0
+    print(f"{len(R)} touched grasps, {int(big.sum())} left > 3 deg off; energy at the truth "
+          f"minus at the estimate < 0 in {int(np.sum(R[:, 4] < 0))}")  # fmt: skip
+    for i, name in ((1, "contact"), (2, "penetration"), (3, "prior")):
+        print(f"  {name:12s} larger at the truth in {int(np.sum(R[big, i] > 0))}/{int(big.sum())}"
+              f" (median difference {np.median(R[big, i]):+.2f})")  # fmt: skip
+    print(
+        f"  estimate shorter than the true correction in {int(np.sum(R[:, 5] < R[:, 6]))}/"
+        f"{len(R)}, median ratio {np.median(R[:, 5] / R[:, 6]):.2f}"
+    )
+
+
 def parse_variant(text: str) -> tuple[Config, dict]:
     parts = text.split()
     kw = {"reorient": parts[0]}
@@ -147,6 +193,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default=None)
     ap.add_argument("--variants", default="paper;estimate")
     ap.add_argument("--details", action="store_true")
+    ap.add_argument("--terms", action="store_true", help="the energy's terms, estimate vs truth")
     args = ap.parse_args(argv)
     root = pathlib.Path(args.root)
     cache = pathlib.Path(args.cache or root.with_name(root.name + "-cache"))
@@ -182,6 +229,8 @@ def main(argv=None) -> int:
         )
         if args.details:
             print("\n".join(wrong))
+        if args.terms and cfg.search.reorient == "estimate":
+            energy_terms(entries, cfg)
     return 0
 
 
