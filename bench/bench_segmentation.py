@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_segmentation import make_task  # noqa: E402
+from test_segmentation import make_task, monte_carlo_task  # noqa: E402
 
 from grasptrace.profiles import compute_profiles  # noqa: E402
 from grasptrace.repetition import detect_repetition  # noqa: E402
@@ -302,13 +302,7 @@ def main():
     rtp = rfp = rfn = 0
     rferr, rcyc, rstart = [], [], []
     for _ in range(trials):
-        tk = make_task(
-            rng,
-            n_subtasks=int(rng.integers(1, 5)),
-            screw=bool(rng.random() < 0.3),
-            aborted_reach=bool(rng.random() < 0.2),
-            held_at_end=bool(rng.random() < 0.15),
-        )
+        tk = monte_carlo_task(rng)
         pr = compute_profiles(tk["t"], tk["tips_W"], tk["origin_W"])
         sg = segment(pr)
         if sg.n == len(tk["grasp_times"]):

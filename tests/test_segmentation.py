@@ -179,6 +179,21 @@ def make_task(
     }
 
 
+def monte_carlo_task(rng: np.random.Generator) -> dict:
+    """One task of bench_segmentation's Monte-Carlo suite (also tools/tuning/issue19_cycles.py).
+
+    1-4 subtasks; a screw phase with probability 0.3, an aborted reach 0.2, the object held at
+    the end 0.15 (the draws in this order, so that a seed's suite stays the same).
+    """
+    return make_task(
+        rng,
+        n_subtasks=int(rng.integers(1, 5)),
+        screw=bool(rng.random() < 0.3),
+        aborted_reach=bool(rng.random() < 0.2),
+        held_at_end=bool(rng.random() < 0.15),
+    )
+
+
 def run(task: dict, config: SegmentationConfig | None = None):
     prof = compute_profiles(task["t"], task["tips_W"], task["origin_W"])
     return segment(prof, SegmentationConfig() if config is None else config)

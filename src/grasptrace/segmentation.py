@@ -468,8 +468,14 @@ class _Signals:
         return i0 + int(k[-1]) if k.size else i0
 
 
-def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
-    """Grasp frame of a closing run (rules 2a, 2b), or None when the run is no grasp."""
+def _closure_end_if_closing(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
+    """End frame of a closing run that passes rule 2's closure tests, or None.
+
+    The area must drop by ``grasp_area_drop`` from the peak since ``i_from`` and by
+    ``closure_min_drop`` within the run itself: fingers closing onto an object close through a
+    good part of their aperture within one movement, while sensor jitter (a video tracker's
+    keypoints) only ripples the area of a still hand.
+    """
     cfg = sig.cfg
     i_end = sig.closure_end(run)
     if i_end <= i_from:
@@ -477,11 +483,17 @@ def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
     a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
     if sig.area[i_end] > (1.0 - cfg.grasp_area_drop) * a_peak:
         return None
-    # The closure itself must be a closing of the hand, not a ripple: fingers closing onto an
-    # object close through a good part of their aperture within one movement, while sensor
-    # jitter (a video tracker's keypoints) only ripples the area of a still hand.
     s0 = max(int(run[0]) - int(round(cfg.run_merge_gap_s / sig.dt)), i_from)
     if sig.area[i_end] > (1.0 - cfg.closure_min_drop) * float(sig.area[s0 : i_end + 1].max()):
+        return None
+    return i_end
+
+
+def _grasp_candidate(sig: _Signals, i_from: int, run: np.ndarray) -> int | None:
+    """Grasp frame of a closing run (rules 2a, 2b), or None when the run is no grasp."""
+    cfg = sig.cfg
+    i_end = _closure_end_if_closing(sig, i_from, run)
+    if i_end is None:
         return None
     if sig.speed is None:
         return i_end
@@ -526,14 +538,8 @@ def _grasp_on_the_move(sig: _Signals, i_from: int, run: np.ndarray) -> int | Non
     at least ``transport_min_travel_m``. The run must pass rule 2's closure tests.
     """
     cfg = sig.cfg
-    i_end = sig.closure_end(run)
-    if i_end <= i_from:
-        return None
-    a_peak = float(sig.area[i_from : int(run[1]) + 1].max())
-    if sig.area[i_end] > (1.0 - cfg.grasp_area_drop) * a_peak:
-        return None
-    s0 = max(int(run[0]) - int(round(cfg.run_merge_gap_s / sig.dt)), i_from)
-    if sig.area[i_end] > (1.0 - cfg.closure_min_drop) * float(sig.area[s0 : i_end + 1].max()):
+    i_end = _closure_end_if_closing(sig, i_from, run)
+    if i_end is None:
         return None
     v_ref = float(sig.speed[i_from : i_end + 1].max())
     if not v_ref > 0.0 or sig.speed[i_end] > cfg.pass_speed_fraction * v_ref:

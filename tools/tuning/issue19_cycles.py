@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from test_segmentation import make_task
+from test_segmentation import make_task, monte_carlo_task
 
 from grasptrace.profiles import compute_profiles
 from grasptrace.repetition import RepetitionConfig, detect_repetition
@@ -52,13 +52,7 @@ def main():
         allfp += [("L", x) for x in fp]
     rng = np.random.default_rng(7)
     for k in range(args.mc):
-        tk = make_task(
-            rng,
-            n_subtasks=int(rng.integers(1, 5)),
-            screw=bool(rng.random() < 0.3),
-            aborted_reach=bool(rng.random() < 0.2),
-            held_at_end=bool(rng.random() < 0.15),
-        )
+        tk = monte_carlo_task(rng)
         r, fp = rows_of(tk, cfg, f"M{k}")
         allrows += r
         allfp += [(f"M{k}", x) for x in fp]

@@ -711,6 +711,24 @@ def _chance(p: float, rng: np.random.Generator) -> bool:
     return bool(p > 0.0 and rng.random() < p)
 
 
+def _other_hand_takes(ch, name, T_after, rng, speed, relaxed) -> None:
+    """The unseen other hand carries the let-go object to ``T_after``; the hand withdraws.
+
+    The object moves by a minimum-jerk path over 1.2 s (scaled by the tempo ``speed``) with the
+    glove held; then the hand backs off 5-10 cm and rises 2-5 cm, the fingers relaxing halfway.
+    """
+    P0 = ch.object_pose_now(name)
+    tt = np.arange(1, int(round(1.2 / speed / ch.dt)) + 1) * ch.dt
+    s = min_jerk(tt / tt[-1])[:, None]
+    P = np.repeat(P0[None], len(tt), 0)
+    P[:, :3, 3] = (1 - s) * P0[:3, 3] + s * T_after[:3, 3]
+    P[:, :3, :3] = T_after[:3, :3]
+    ch.explicit(name, tt, np.repeat(ch.glove[None], len(tt), 0), P)
+    T = ch.T_W_H.copy()
+    T[:3, 3] += [0.0, -rng.uniform(0.05, 0.1), rng.uniform(0.02, 0.05)]
+    ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (ch.glove + relaxed))
+
+
 def _natural_release(ch, grasp, rng, speed, relaxed, cfg, *, flow: bool, straight: bool):
     """Let go: the fingers open (fully or only enough to free the object), then the hand
     leaves; with ``flow`` the withdrawal starts as the fingers open; with ``straight`` the hand
@@ -911,16 +929,7 @@ def _natural(rng, cfg) -> _Build:
             T[:3, 3] += v_out * d_open
             ch.move(T, d_open, glove_target=grasp.glove + f * (grasp.open_glove - grasp.glove),
                     v0=v_out)  # fmt: skip
-            P0 = ch.object_pose_now(name)
-            tt = np.arange(1, int(round(1.2 / speed / ch.dt)) + 1) * ch.dt
-            s = min_jerk(tt / tt[-1])[:, None]
-            P = np.repeat(P0[None], len(tt), 0)
-            P[:, :3, 3] = (1 - s) * P0[:3, 3] + s * T_after[:3, 3]
-            P[:, :3, :3] = T_after[:3, :3]
-            ch.explicit(name, tt, np.repeat(ch.glove[None], len(tt), 0), P)
-            T = ch.T_W_H.copy()
-            T[:3, 3] += [0.0, -rng.uniform(0.05, 0.1), rng.uniform(0.02, 0.05)]
-            ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (ch.glove + relaxed))
+            _other_hand_takes(ch, name, T_after, rng, speed, relaxed)
             tags.append("handover out on the move")
         elif slide:
             # Let go without opening: the hand slides up off the cylinder along its axis, the
@@ -935,16 +944,7 @@ def _natural(rng, cfg) -> _Build:
         elif handover_out and i == n_sub - 1:
             f = _draw(cfg.release_opening, rng)
             ch.glove_to(grasp.glove + f * (grasp.open_glove - grasp.glove), 0.2 / speed)
-            P0 = ch.object_pose_now(name)
-            tt = np.arange(1, int(round(1.2 / speed / ch.dt)) + 1) * ch.dt
-            s = min_jerk(tt / tt[-1])[:, None]
-            P = np.repeat(P0[None], len(tt), 0)
-            P[:, :3, 3] = (1 - s) * P0[:3, 3] + s * T_after[:3, 3]
-            P[:, :3, :3] = T_after[:3, :3]
-            ch.explicit(name, tt, np.repeat(ch.glove[None], len(tt), 0), P)
-            T = ch.T_W_H.copy()
-            T[:3, 3] += [0.0, -rng.uniform(0.05, 0.1), rng.uniform(0.02, 0.05)]
-            ch.move(T, rng.uniform(0.6, 0.9) / speed, glove_target=0.5 * (ch.glove + relaxed))
+            _other_hand_takes(ch, name, T_after, rng, speed, relaxed)
         elif rest_after and i == n_sub - 1:
             # The fingers let go and the hand stays lying on the object to the end.
             f = _draw(cfg.release_opening, rng)
