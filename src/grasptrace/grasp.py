@@ -202,6 +202,12 @@ def recognize_grasp(
     return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
 
 
+def _average_half_window(track: HandTrack, config: GraspConfig) -> int:
+    """Frames on each side of a frame that ``config.average_s`` spans (the track's mean rate)."""
+    span = max(float(track.t[-1] - track.t[0]), 1e-9)
+    return int(round(config.average_s * track.n / span))
+
+
 def hold_hands(track: HandTrack, k: int, end: int | None, config: GraspConfig):
     """The hold's finger configurations the tracker-error estimate also fits.
 
@@ -224,8 +230,7 @@ def hold_hands(track: HandTrack, k: int, end: int | None, config: GraspConfig):
     """
     if end is None or config.hold_frames <= 0 or end <= k:
         return None
-    span = max(float(track.t[-1] - track.t[0]), 1e-9)
-    half = int(round(config.average_s * track.n / span))
+    half = _average_half_window(track, config)
     T_k, _ = track.averaged_pose_at(k, half)
     frames = []
     # interior frames only: at the release frame the fingers are already opening
@@ -280,8 +285,7 @@ def grasp_at_frame(
         ``config.near_object_distance`` from the object there.
     """
     config = config or GraspConfig()
-    span = max(float(track.t[-1] - track.t[0]), 1e-9)
-    half = int(round(config.average_s * track.n / span))
+    half = _average_half_window(track, config)
     seg_k, pivot = track.averaged_at(k, half)
     d = segment_surface_distances(seg_k, object_W.points)[0]
     nearest = float(np.min(d)) if np.isfinite(d).any() else float("inf")
