@@ -8,13 +8,16 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial.transform import Rotation
 
 from grasptrace.hand import HandModel, glove_to_keypoints_H
+from grasptrace.io import load_recording
 from grasptrace.simulate import SCENARIOS, SimulationError, simulate
 from grasptrace.simulate import grasps as G
 from grasptrace.simulate import scenes as S
 from grasptrace.simulate.choreography import min_jerk
-from grasptrace.transforms import make_transform, rot_z
+from grasptrace.track import hand_track
+from grasptrace.transforms import make_transform, rot_z, transform_from_pos_quat_wxyz
 
 SMALL = {"image_width": 160, "image_height": 120}
 
@@ -387,3 +390,35 @@ def test_natural_handovers_on_the_move_do_not_stop_the_hand(tmp_path):
         at = s["grasp_time"] if first else s["release_time"]
         near = (t > at - 0.1) & (t < at + 0.1)
         assert v[near].min() > 0.04  # m/s: passing, not stopped
+
+
+@pytest.mark.parametrize("model", ["penetrating", "penetrating-hand"])
+def test_penetrating_error_held_in_the_tracker_s_or_the_hand_s_frame(tmp_path, model):
+    # Over the hold the measured hand's orientation error is constant in the tracker's (world)
+    # frame for "penetrating" and in the hand's frame for "penetrating-hand"; the hand turns
+    # 24° about the vertical and the error's axis is not vertical, so the other frame's error
+    # turns with it.
+    p = simulate(
+        "grasp-nonvolar.fingertip.prismatic.2", tmp_path / model, seed=2, bias_model=model,
+        bias_deg=(8.0, 8.0), tracker_orientation_noise_deg=(0.0, 0.0), **SMALL,
+    )  # fmt: skip
+    track = hand_track(load_recording(p))
+    ref = np.loadtxt(p / "truth" / "hand.csv", delimiter=",", skiprows=1, ndmin=2)
+    st = json.loads((p / "truth.json").read_text())["subtasks"][0]
+    ks = np.flatnonzero((track.t > st["grasp_time"] + 0.1) & (track.t < st["release_time"] - 0.1))
+    rows = np.clip(np.searchsorted(ref[:, 0], track.t[ks]), 0, len(ref) - 1)
+    R_true = np.stack([transform_from_pos_quat_wxyz(ref[j, 1:4], ref[j, 4:8]) for j in rows])[
+        :, :3, :3
+    ]
+    R_meas = track.T_W_Hs[ks][:, :3, :3]
+    Rt = np.transpose(R_true, (0, 2, 1))
+    err_W = Rotation.from_matrix(R_meas @ Rt)
+    err_H = Rotation.from_matrix(Rt @ R_meas)
+
+    def spread(E):
+        return np.degrees((E * E.mean().inv()).magnitude()).max()
+
+    assert np.degrees(err_W.magnitude()).mean() == pytest.approx(8.0, abs=0.5)
+    held, turning = (err_W, err_H) if model == "penetrating" else (err_H, err_W)
+    assert spread(held) < 0.4  # the glove-to-tracker interpolation and 0 noise
+    assert spread(turning) > 1.0

@@ -71,7 +71,10 @@ class SimulationConfig:
     # from its grasp and release positions over bias_ramp_m: the error of a magnetic tracker
     # near metal is a function of the sensor's position, so a hand that has reached the object
     # and is still closing its fingers has the grasp's error already; bias_ramp_m = 0 fades
-    # over bias_ramp_s in time instead, the first form of this model).
+    # over bias_ramp_s in time instead, the first form of this model), or "penetrating-hand"
+    # (the same error, but held in the hand's frame over the hold, turning with it: the case
+    # where the grasped object's own metal, carried with the sensor, causes it; the after-pose
+    # evidence of grasptrace.correction assumes the tracker's frame, and this tests that).
     bias_model: str = "metal"
     bias_ramp_s: float = 0.5
     bias_ramp_m: float = 0.08
@@ -1112,12 +1115,23 @@ def _penetrating_bias(build: _Build, sensor_W: np.ndarray, cfg: SimulationConfig
         rotvecs.append(rv)
     if not windows:
         return np.zeros((len(m.t), 3))
+    win = np.array(windows)
     if cfg.bias_ramp_m > 0:
-        return hold_bias(
-            m.t, np.array(windows), np.array(rotvecs), positions_W=sensor_W,
-            ramp_m=cfg.bias_ramp_m,
+        bias = hold_bias(
+            m.t, win, np.array(rotvecs), positions_W=sensor_W, ramp_m=cfg.bias_ramp_m,
         )  # fmt: skip
-    return hold_bias(m.t, np.array(windows), np.array(rotvecs), ramp_s=cfg.bias_ramp_s)
+    else:
+        bias = hold_bias(m.t, win, np.array(rotvecs), ramp_s=cfg.bias_ramp_s)
+    if cfg.bias_model == "penetrating-hand":
+        # Each frame takes the nearest window's error and turns it with the hand since that
+        # grasp: exp(Q b) = Q exp(b) Qᵀ with Q = R(t) R(k)ᵀ, so R(t)ᵀ exp(Q b) R(t) is constant.
+        gap = np.maximum(win[None, :, 0] - m.t[:, None], m.t[:, None] - win[None, :, 1])
+        j = np.argmin(np.maximum(gap, 0.0), axis=1)
+        k = np.searchsorted(m.t, win[:, 0] - 1e-9)[j]
+        R = m.T_W_H[:, :3, :3]
+        Q = R @ np.transpose(R[k], (0, 2, 1))
+        bias = np.einsum("nij,nj->ni", Q, bias)
+    return bias
 
 
 def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: SimulationConfig, seed: int):
@@ -1132,11 +1146,12 @@ def _assemble(name: str, build: _Build, rng: np.random.Generator, cfg: Simulatio
     bias_deg, bias_r = _draw(cfg.bias_deg, rng), _draw(cfg.bias_radius_m, rng)
     if cfg.bias_model == "metal":
         bias_W = metal_bias(sensor_W, centres, bias_deg, bias_r, rng, t=m.t)
-    elif cfg.bias_model == "penetrating":
+    elif cfg.bias_model in ("penetrating", "penetrating-hand"):
         bias_W = _penetrating_bias(build, sensor_W, cfg, rng)
     else:
         raise SimulationError(
-            f"bias_model must be 'metal' or 'penetrating', found {cfg.bias_model!r}"
+            "bias_model must be 'metal', 'penetrating' or 'penetrating-hand', found "
+            f"{cfg.bias_model!r}"
         )
     bias_S = bias_W @ T_W_S[:3, :3]  # rotation vectors into the source frame
     noise = {
