@@ -9,13 +9,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from grasptrace.correction import (
+    AfterEvidence,
     CorrectionConfig,
     _bone_distances,
     _palm_distances,
     estimate_correction,
     rotation_grid,
 )
-from grasptrace.errors import ConfigError
+from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.hand import HandModel, segments_from_glove
 from grasptrace.proximity import (
     capsule_surface_distances,
@@ -23,7 +24,7 @@ from grasptrace.proximity import (
     segment_surface_distances,
 )
 from grasptrace.search import SearchConfig, reorient
-from grasptrace.transforms import make_transform
+from grasptrace.transforms import invert_transform, make_transform
 
 
 def hand_on_plane(gap: float = 0.0005):
@@ -194,3 +195,148 @@ def test_hold_frames_that_repeat_the_grasp_frame_change_nothing():
     # via the search's dispatch too
     est = dataclasses.replace(SearchConfig(), reorient="estimate")
     np.testing.assert_allclose(reorient(meas, pivot, table, est, True, hold=hold).R, one.R)
+
+
+def box_under_the_palm(table, n, depth=0.04, step=0.003):
+    """The table patch as the top face of a box ``depth`` deep: its points and outward unit
+    normals in W (the top face, then the four sides and the bottom)."""
+    centre = table.mean(axis=0)
+    u = table[1] - table[0]
+    u -= (u @ n) * n
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    cu, cv = (table - centre) @ u, (table - centre) @ v
+    lo, hi = np.array([cu.min(), cv.min(), -depth]), np.array([cu.max(), cv.max(), 0.0])
+    pts, nrm = [], []
+    for axis in range(3):
+        a, b = [i for i in range(3) if i != axis]
+        ga = np.arange(lo[a], hi[a] + 1e-9, step)
+        gb = np.arange(lo[b], hi[b] + 1e-9, step)
+        A, B = (x.ravel() for x in np.meshgrid(ga, gb, indexing="ij"))
+        for side, sign in ((lo[axis], -1.0), (hi[axis], 1.0)):
+            q = np.zeros((len(A), 3))
+            q[:, a], q[:, b], q[:, axis] = A, B, side
+            e = np.zeros(3)
+            e[axis] = sign
+            pts.append(q)
+            nrm.append(np.repeat(e[None], len(A), axis=0))
+    basis = np.stack([u, v, n], axis=1)  # box coordinates (u, v, n) -> W
+    P = np.concatenate(pts) @ basis.T + centre
+    N = np.concatenate(nrm) @ basis.T
+    return P, N
+
+
+def held_error_case(err, turn, shift):
+    """A hand on a box top measured with the tracker orientation error ``err`` (a rotation
+    vector in W about the sensor, held over the hold); during the hold the true hand turns by
+    ``turn`` (rotation vector) and its sensor moves by ``shift`` (m). Returns the measured
+    segments at the grasp, the pivot, the box's points in W and the AfterEvidence an exact
+    3DTM would give (the object frame is W at the grasp)."""
+    seg, pivot, table, n, u = hand_on_plane()
+    P, N = box_under_the_palm(table, n)
+    E = Rotation.from_rotvec(err).as_matrix()
+    H_true_k = make_transform(np.eye(3), pivot)
+    H_true_r = make_transform(Rotation.from_rotvec(turn).as_matrix(), pivot + shift)
+    H_meas_k = make_transform(E @ H_true_k[:3, :3], H_true_k[:3, 3])
+    H_meas_r = make_transform(E @ H_true_r[:3, :3], H_true_r[:3, 3])
+    T_W_O_grasp = np.eye(4)
+    moved = H_meas_r @ invert_transform(H_meas_k) @ T_W_O_grasp  # Pass 3's prediction
+    after = H_true_r @ invert_transform(H_true_k) @ T_W_O_grasp  # where the box really went
+    evidence = AfterEvidence(
+        T_W_O_grasp=T_W_O_grasp, T_W_O_moved=moved, pivot_release_W=pivot + shift,
+        T_W_O_after=after, points_O=P, normals_O=N,
+    )  # fmt: skip
+    return rotate_about(seg, pivot, err), pivot, P, evidence, n
+
+
+def test_the_after_pose_is_met_by_the_true_correction_only():
+    err = np.radians([3.0, -5.0, 4.0])
+    _, pivot, _, ev, _ = held_error_case(err, np.radians([0.0, 70.0, 20.0]), [0.2, 0.1, 0.05])
+    W = np.stack([-err, np.zeros(3), err, -0.5 * err])
+    rms = ev.rms(W, pivot)
+    assert rms[0] < 1e-9  # the correction that undoes the held error carries the box there
+    # uncorrected, the 7.1° error turned with the hand moves the box's faces by millimetres
+    assert rms[1] > 0.003 and rms[2] > rms[1] and rms[1] > rms[3] > rms[0]
+    # A displacement along the surface costs nothing to first order: a ball spun by 10° about
+    # its centre in the after pose (its spin, which 3DTM cannot see) costs r(1 - cos 10°);
+    # the box, which 3DTM can see turned, costs millimetres.
+    c = ev.points_O.mean(axis=0)
+    spin = Rotation.from_rotvec(np.radians(10.0) * np.array([0.6, 0.0, 0.8]))
+    T_spin = make_transform(np.eye(3), c) @ make_transform(spin.as_matrix(), -spin.apply(c))
+    spun_box = dataclasses.replace(ev, T_W_O_after=ev.T_W_O_after @ T_spin)
+    d = Rotation.random(400, random_state=5).apply([1.0, 0.0, 0.0])
+    ball = dataclasses.replace(spun_box, points_O=c + 0.03 * d, normals_O=d)
+    assert ball.rms(W[:1], pivot)[0] < 0.03 * (1 - np.cos(np.radians(10.0))) + 1e-9
+    assert spun_box.rms(W[:1], pivot)[0] > 0.002
+
+
+def test_the_after_pose_rms_matches_the_poses_point_by_point():
+    # the second-moment form against the predicted pose built as matrices, point by point
+    err = np.radians([2.0, 6.0, -3.0])
+    _, pivot, _, ev, _ = held_error_case(err, np.radians([10.0, -40.0, 25.0]), [0.1, 0.2, 0.0])
+    rng = np.random.default_rng(8)
+    W = rng.normal(0.0, 0.1, (6, 3))
+    got = ev.rms(W, pivot)
+    A = ev.T_W_O_moved @ invert_transform(ev.T_W_O_grasp)
+    for w, r in zip(W, got, strict=True):
+        C = Rotation.from_rotvec(w).as_matrix()
+        L_k = make_transform(C, pivot - C @ pivot)
+        L_r = make_transform(C, ev.pivot_release_W - C @ ev.pivot_release_W)
+        pred = L_r @ A @ invert_transform(L_k) @ ev.T_W_O_grasp
+        P = np.c_[ev.points_O, np.ones(len(ev.points_O))]
+        d = (P @ pred.T)[:, :3] - (P @ ev.T_W_O_after.T)[:, :3]
+        N_W = ev.normals_O @ ev.T_W_O_after[:3, :3].T
+        want = np.sqrt(np.mean(np.einsum("mi,mi->m", d, N_W) ** 2))
+        assert r == pytest.approx(want, rel=1e-9, abs=1e-12)
+
+
+def test_the_after_pose_fixes_the_error_the_contacts_cannot_see():
+    # An error about the box top's normal slides the palm on the top: the contacts cannot see
+    # it and the estimate keeps it. The hand turns during the hold, so the after pose can.
+    _, _, _, _, n = held_error_case(np.zeros(3), np.zeros(3), np.zeros(3))
+    err = np.radians(7.0) * n
+    meas, pivot, P, ev, _ = held_error_case(err, np.radians([60.0, 0.0, 30.0]), [0.15, 0.1, 0])
+    E = Rotation.from_rotvec(err)
+
+    def residual(res):
+        return np.degrees((Rotation.from_matrix(res.R) * E).magnitude())
+
+    blind = estimate_correction(meas, pivot, P)
+    seen = estimate_correction(meas, pivot, P, after=ev)
+    assert residual(blind) > 5.0
+    # What is left moves the box's faces by less than the term's scale (2 mm, the tracker's
+    # position noise), so the prior keeps it: 2.3° here, 1.5° at weight 30.
+    assert residual(seen) < 2.5
+    # the term is off at weight 0, and the search passes the evidence through
+    off = estimate_correction(
+        meas, pivot, P, after=ev, config=dataclasses.replace(CorrectionConfig(), after_weight=0.0)
+    )
+    np.testing.assert_allclose(off.R, blind.R, atol=1e-12)
+    cfg = SearchConfig(reorient="estimate")
+    np.testing.assert_allclose(reorient(meas, pivot, P, cfg, True, after=ev).R, seen.R)
+    # a pose after that no tracker error explains (the box found 10 cm off) is not used
+    moved = make_transform(np.eye(3), [0.1, 0.0, 0.0])
+    wrong = dataclasses.replace(ev, T_W_O_after=moved @ ev.T_W_O_after)
+    ignored = estimate_correction(meas, pivot, P, after=wrong)
+    np.testing.assert_allclose(ignored.R, blind.R, atol=1e-12)
+    assert any("explains the pose after the task" in w for w in ignored.warnings)
+    assert not any("explains the pose after" in w for w in seen.warnings)
+
+
+def test_after_evidence_validation():
+    _, _, _, ev, _ = held_error_case(np.zeros(3), np.zeros(3), np.zeros(3))
+    with pytest.raises(ConfigError, match="pivot_release_W"):
+        dataclasses.replace(ev, pivot_release_W=[0.0, np.nan, 0.0])
+    with pytest.raises(ConfigError, match="one shape"):
+        dataclasses.replace(ev, normals_O=ev.normals_O[:-1])
+    with pytest.raises(ConfigError, match="finite"):
+        bad = ev.points_O.copy()
+        bad[0, 0] = np.inf
+        dataclasses.replace(ev, points_O=bad)
+    with pytest.raises(GrasptraceError, match="T_W_O_after"):
+        dataclasses.replace(ev, T_W_O_after=np.eye(3))
+    with pytest.raises(ConfigError):
+        CorrectionConfig(after_weight=-1.0)
+    with pytest.raises(ConfigError):
+        CorrectionConfig(after_scale=0.0)
+    assert not ev.points_O.flags.writeable

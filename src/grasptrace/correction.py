@@ -32,6 +32,20 @@ object's pose over the hold is Pass 3's, derived from the corrected hand, so in 
 frame it is the grasp frame's: the other frames add only their fingers (and their own glove
 noise), not a new view of the error.
 
+With the object's pose after the task refined by 3DTM (:class:`AfterEvidence`), one more
+term. It assumes the tracker's error is the same rotation in the tracker's frame at the grasp
+and at the release: true where the field's distortion at the place is the grasp's (the same
+table, the same metal near the sensor), the rule of both of the project's simulated error
+models; not true where the metal moves with the sensor (the grasped object's own: the error
+then turns with the hand and the measured motion is the true one, the "penetrating-hand"
+simulator model, which BENCHMARKS.md measures). The correction applied about the sensor at
+both ends predicts where the hand put the object; 3DTM saw where it is. The object's
+point-to-plane displacement between the two (a displacement along the surface, a symmetric
+object's spin, costs nothing to first order) enters robustly as ``lambda log(1 + rms² / s²)``
+[ours]. It sees the error's components across the hand's turn during the hold and along the
+sensor's path, which one frame's contacts do not fix (a hand that slides around a cylinder
+stays on it).
+
 The energy is minimized over a cubic grid of rotation vectors within ``max_deg`` (step
 ``coarse_step_deg``), then refined around the best ``n_refine`` grid points on finer grids
 down to ``fine_step_deg``. Distances use the same exact kernels as the search
@@ -41,6 +55,7 @@ segment (a k-d tree query with the largest motion of the segment over the grid).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,9 +66,9 @@ from grasptrace import hand
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import one_frame_inputs
 from grasptrace.reorientation import Reorientation
-from grasptrace.transforms import make_transform
+from grasptrace.transforms import check_transform, invert_transform, make_transform
 
-__all__ = ["CorrectionConfig", "estimate_correction", "rotation_grid"]
+__all__ = ["AfterEvidence", "CorrectionConfig", "estimate_correction", "rotation_grid"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +102,13 @@ class CorrectionConfig:
         Grid points refined after the coarse stage (distinct local minima are kept apart).
     max_penetration : float
         A correction whose penetration is at most this (m) is reported feasible.
+    after_weight : float
+        ``lambda`` of the after-pose term (0 ignores the pose after the task) [ours].
+    after_scale : float
+        ``s``, m: the RMS point-to-plane displacement between the predicted and the refined
+        pose after the task that costs ``lambda log 2``, and the most the best correction may
+        leave for the pose to be used at all [ours: the tracker's position noise, 0.5-2 mm
+        per sample, averaged over the frames that make the prediction, and 3DTM's].
     """
 
     prior_deg: float = 5.0
@@ -97,6 +119,8 @@ class CorrectionConfig:
     fine_step_deg: float = 0.4
     n_refine: int = 3
     max_penetration: float = 0.001
+    after_weight: float = 4.0
+    after_scale: float = 0.002
 
     def __post_init__(self) -> None:
         for name in ("prior_deg", "max_deg", "contact_radius", "penetration_scale",
@@ -109,12 +133,114 @@ class CorrectionConfig:
                 "CorrectionConfig.fine_step_deg must not exceed coarse_step_deg, found "
                 f"{self.fine_step_deg!r} > {self.coarse_step_deg!r}"
             )
+        if not (np.isfinite(self.after_weight) and self.after_weight >= 0):
+            raise ConfigError(
+                f"CorrectionConfig.after_weight must be >= 0, found {self.after_weight!r}"
+            )
+        if not (np.isfinite(self.after_scale) and self.after_scale > 0):
+            raise ConfigError(
+                f"CorrectionConfig.after_scale must be positive, found {self.after_scale!r}"
+            )
         if int(self.n_refine) < 1:
             raise ConfigError(f"CorrectionConfig.n_refine must be >= 1, found {self.n_refine!r}")
         if not (np.isfinite(self.max_penetration) and self.max_penetration >= 0):
             raise ConfigError(
                 f"CorrectionConfig.max_penetration must be >= 0 m, found {self.max_penetration!r}"
             )
+
+
+@dataclass(frozen=True)
+class AfterEvidence:
+    """The object's pose after the task as evidence on the tracker's error at the grasp.
+
+    Attributes
+    ----------
+    T_W_O_grasp : (4, 4) float
+        The object's pose when it was grasped (localized before the task).
+    T_W_O_moved : (4, 4) float
+        Where the measured sensor's motion from the grasp frame to the release frame puts it,
+        no correction applied (:func:`grasptrace.grasp.after_evidence`).
+    pivot_release_W : (3,) float
+        The tracker sensor's position at the release frame, m.
+    T_W_O_after : (4, 4) float
+        The pose 3DTM found in the 'after' image.
+    points_O, normals_O : (m, 3) float
+        The object's surface points (m) and unit outward normals in its own frame.
+    """
+
+    T_W_O_grasp: np.ndarray
+    T_W_O_moved: np.ndarray
+    pivot_release_W: np.ndarray
+    T_W_O_after: np.ndarray
+    points_O: np.ndarray
+    normals_O: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("T_W_O_grasp", "T_W_O_moved", "T_W_O_after"):
+            T = check_transform(getattr(self, name), name=f"AfterEvidence.{name}")
+            object.__setattr__(self, name, T)
+        p = np.asarray(self.pivot_release_W, dtype=float)
+        P = np.asarray(self.points_O, dtype=float)
+        N = np.asarray(self.normals_O, dtype=float)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ConfigError(
+                f"AfterEvidence.pivot_release_W: expected 3 finite values, found {p!r}"
+            )
+        if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or P.shape != N.shape:
+            raise ConfigError(
+                "AfterEvidence: expected points_O and normals_O of one shape (m, 3), m >= 1, "
+                f"found {P.shape} and {N.shape}"
+            )
+        if not (np.isfinite(P).all() and np.isfinite(N).all()):
+            raise ConfigError("AfterEvidence: points_O and normals_O must be finite")
+        for name, v in (("pivot_release_W", p), ("points_O", P), ("normals_O", N)):
+            v = v.copy()
+            v.flags.writeable = False
+            object.__setattr__(self, name, v)
+
+    def rms(self, W: np.ndarray, pivot_W: np.ndarray) -> np.ndarray:
+        """(k,) RMS point-to-plane displacement (m) between the pose after the task that the
+        corrections W predict and the refined one.
+
+        Parameters
+        ----------
+        W : (k, 3) float
+            Corrections as rotation vectors in W about the sensor, rad: at the grasp about
+            ``pivot_W``, at the release about ``pivot_release_W``.
+        pivot_W : (3,) float
+            The sensor at the grasp frame, m.
+        """
+        C = Rotation.from_rotvec(W).as_matrix()  # (k, 3, 3)
+        Ct = np.transpose(C, (0, 2, 1))
+        A = self.T_W_O_moved @ invert_transform(self.T_W_O_grasp)  # the measured motion
+        R_A, t_A = A[:3, :3], A[:3, 3]
+        R_g, t_g = self.T_W_O_grasp[:3, :3], self.T_W_O_grasp[:3, 3]
+        pk, pr = np.asarray(pivot_W, dtype=float), self.pivot_release_W
+        # Pred = L_r A L_k⁻¹ T_W_O_grasp with L_t = [C, p_t - C p_t] (the correction about
+        # the sensor at frame t): the corrected hand at both ends carries the object.
+        x = Ct @ (t_g - pk) + pk  # L_k⁻¹ applied to the object's origin, (k, 3)
+        x = x @ R_A.T + t_A
+        t_pred = np.einsum("kij,kj->ki", C, x - pr) + pr
+        R_pred = C @ R_A @ Ct @ R_g
+        R_af, t_af = self.T_W_O_after[:3, :3], self.T_W_O_after[:3, 3]
+        R_d = R_af.T @ R_pred  # (k, 3, 3): the predicted pose in the refined one's frame
+        t_d = (t_pred - t_af) @ R_af
+        # r_i = N_i·(R_d P_i + t_d - P_i) = f_i·x with x = (vec R_d, t_d, 1), so the mean
+        # square is the quadratic form xᵀ M x of the points' second moments (13 x 13).
+        x = np.concatenate([R_d.reshape(len(W), 9), t_d, np.ones((len(W), 1))], axis=1)
+        ms = np.einsum("ki,ij,kj->k", x, self._moments, x)
+        return np.sqrt(np.maximum(ms, 0.0))
+
+    @functools.cached_property
+    def _moments(self) -> np.ndarray:
+        """(13, 13) mean of f fᵀ, f_i = (N_i ⊗ P_i, N_i, -N_i·P_i): see :meth:`rms`."""
+        P, N = self.points_O, self.normals_O
+        f = np.concatenate(
+            [(N[:, :, None] * P[:, None, :]).reshape(len(P), 9), N,
+             -np.einsum("mi,mi->m", N, P)[:, None]],
+            axis=1,
+        )  # fmt: skip
+        return f.T @ f / len(P)
 
 
 def rotation_grid(step_deg: float, max_deg: float, *, centre=None) -> np.ndarray:
@@ -273,10 +399,18 @@ class _Evidence:
     one-frame estimate was tuned with.
     """
 
-    def __init__(self, geos, w, config: CorrectionConfig) -> None:
+    def __init__(self, geos, w, config: CorrectionConfig, after=None) -> None:
         self.geos = list(geos)
         self.w = w
         self.config = config
+        self.after = after if config.after_weight > 0 else None
+
+    def after_term(self, W: np.ndarray) -> np.ndarray:
+        """(k,) the after-pose term at the rotation vectors W (k, 3); zeros without it."""
+        if self.after is None:
+            return np.zeros(len(W))
+        rms = self.after.rms(W, self.geos[0].pivot)
+        return self.config.after_weight * np.log1p((rms / self.config.after_scale) ** 2)
 
     def energy(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(k,) energy at the rotation vectors W (k, 3); (k, 16) distances of the grasp frame."""
@@ -287,7 +421,7 @@ class _Evidence:
             D = geo.distances(W, geo.pools(W, clip), clip)
             D0 = D if D0 is None else D0
             E = E + _frame_energy(D, self.w, self.config)
-        return _prior(W, self.config) + E / len(self.geos), D0
+        return _prior(W, self.config) + E / len(self.geos) + self.after_term(W), D0
 
 
 def estimate_correction(
@@ -299,6 +433,7 @@ def estimate_correction(
     weights: np.ndarray | None = None,
     touched: bool = True,
     hold=None,
+    after: AfterEvidence | None = None,
 ):
     """Estimate the tracker's orientation error at a grasp (see the module docstring).
 
@@ -323,6 +458,9 @@ def estimate_correction(
         at the grasp frame's measured hand pose (so rotating about ``pivot_W``): the object is
         rigid in the hand, so the one correction must fit them too (contact and penetration,
         the frames averaged with the grasp frame).
+    after : AfterEvidence, optional
+        The object's pose after the task (3DTM) and where the measured hand put it: the
+        correction must also carry the object to where it was found (module docstring).
 
     Returns
     -------
@@ -347,8 +485,21 @@ def estimate_correction(
             for i in range(hold.n)  # a few frames of the hold
             if hold.valid[i].any()
         ]
-    evidence = _Evidence([geo, *hold_geos], w, config)
     warnings: list[str] = []
+    if after is not None and config.after_weight > 0:
+        # [ours] Used only where some tracker error within max_deg explains the pose after
+        # the task to within the noise scale s: otherwise something else moved it (a pose
+        # before or after found wrong, e.g. a near-symmetric object's half-turn; the fingers
+        # moving the object in the hand; an error not held) and the term would mislead.
+        best = float(after.rms(rotation_grid(1.0, config.max_deg), geo.pivot).min())
+        if best > config.after_scale:
+            warnings.append(
+                f"no tracker error within {config.max_deg:g}° explains the pose after the task"
+                f" (best {best * 1e3:.1f} mm > {config.after_scale * 1e3:g} mm): not used as"
+                " evidence"
+            )
+            after = None
+    evidence = _Evidence([geo, *hold_geos], w, config, after)
     if not geo.valid.any():
         warnings.append("no hand segment has geometry; the hand was not re-oriented")
     elif not geo.valid.all():

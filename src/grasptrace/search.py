@@ -137,7 +137,8 @@ class SearchConfig:
         The Pass-2 method: ``"paper"``, the spec's direct search over the 4,161 candidates
         (this module), or ``"estimate"``, an estimate of the tracker's orientation error
         (:mod:`grasptrace.correction`) [ours].
-    estimate_prior_deg, estimate_max_deg, estimate_contact_radius, estimate_penetration_scale
+    estimate_prior_deg, estimate_max_deg, estimate_contact_radius, estimate_penetration_scale, \
+estimate_after_weight, estimate_after_scale
         With ``reorient = "estimate"``: the fields of
         :class:`grasptrace.correction.CorrectionConfig` of those names (without the prefix).
     """
@@ -156,6 +157,8 @@ class SearchConfig:
     estimate_max_deg: float = CorrectionConfig.max_deg
     estimate_contact_radius: float = CorrectionConfig.contact_radius
     estimate_penetration_scale: float = CorrectionConfig.penetration_scale
+    estimate_after_weight: float = CorrectionConfig.after_weight
+    estimate_after_scale: float = CorrectionConfig.after_scale
 
     def __post_init__(self) -> None:
         if self.reorient not in REORIENT_METHODS:
@@ -190,6 +193,8 @@ class SearchConfig:
             contact_radius=self.estimate_contact_radius,
             penetration_scale=self.estimate_penetration_scale,
             max_penetration=self.max_penetration,
+            after_weight=self.estimate_after_weight,
+            after_scale=self.estimate_after_scale,
         )
 
     @property
@@ -667,6 +672,7 @@ def reorient(
     touched: bool = False,
     *,
     hold=None,
+    after=None,
 ) -> Reorientation:
     """Re-orient the measured hand about the pivot so that it does not penetrate the object.
 
@@ -687,6 +693,9 @@ def reorient(
         More frames of the hold for ``reorient = "estimate"`` (see
         :func:`grasptrace.correction.estimate_correction`); the paper's search uses the one
         frame and ignores them.
+    after : grasptrace.correction.AfterEvidence, optional
+        The pose after the task, for ``reorient = "estimate"`` (the paper's search ignores
+        it).
 
     Returns
     -------
@@ -701,7 +710,7 @@ def reorient(
         # [ours] Estimate the tracker's error instead of searching (grasptrace.correction).
         return estimate_correction(
             segments, pivot_W, object_points_W, config=config.correction,
-            weights=config.weight_array, touched=touched, hold=hold,
+            weights=config.weight_array, touched=touched, hold=hold, after=after,
         )  # fmt: skip
     prob = _Problem(segments, pivot_W, object_points_W, config)
     d0, arg0, S, warnings, stop = _prologue(prob, touched)
