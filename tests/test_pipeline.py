@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from grasptrace.config import Config
 from grasptrace.io import load_recording
 from grasptrace.pipeline import analyze
 from grasptrace.simulate import simulate
+from grasptrace.transforms import transform_from_pos_quat_wxyz
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +67,43 @@ def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_rad
 
     with pytest.raises(ConfigError, match="retry_unknown_radius"):
         GraspConfig(retry_unknown_radius=-0.01)
+
+
+def _orientation_error_deg(path, an) -> float:
+    """The corrected hand's orientation error against the truth at the grasp frame."""
+    ref = np.loadtxt(path / "truth" / "hand.csv", delimiter=",", skiprows=1, ndmin=2)
+    st = an.subtasks[0]
+    k = st.grasp_frame
+    i = int(np.clip(np.searchsorted(ref[:, 0], an.track.t[k]), 0, len(ref) - 1))
+    R_true = transform_from_pos_quat_wxyz(ref[i, 1:4], ref[i, 4:8])[:3, :3]
+    C = st.grasp.reorientation.T_W_correction[:3, :3]
+    return float(
+        np.degrees(Rotation.from_matrix(C @ an.track.T_W_Hs[k][:3, :3] @ R_true.T).magnitude())
+    )
+
+
+def test_the_pose_after_the_task_corrects_the_tracker_error_at_the_grasp(tmp_path):
+    # A cylinder in a power grasp, measured with an 8° tracker error held in the tracker's
+    # frame (the simulator's "penetrating" model), carried and turned. With the estimate,
+    # Pass 2 runs again once 3DTM has found the cylinder after the task, that pose now evidence
+    # on the error: the corrected hand comes closer to the true one. (Seeded simulation: on
+    # this recording the error falls from 3.6° to 1.8°; BENCHMARKS.md has the suites.)
+    path = simulate(
+        "grasp-volar.cylindrical.type2", tmp_path / "rec", seed=4, bias_model="penetrating",
+        bias_deg=(8.0, 8.0),
+    )  # fmt: skip
+    rec = load_recording(path)
+    base = Config()
+
+    def run(weight):
+        search = dataclasses.replace(base.search, reorient="estimate", estimate_after_weight=weight)
+        return analyze(rec, dataclasses.replace(base, search=search))
+
+    blind, seen = run(0.0), run(4.0)
+    (b,), (s,) = blind.subtasks, seen.subtasks
+    assert s.after.registration.converged and s.motion.dominant == "proximal"
+    assert b.grasp_id == s.grasp_id == "volar.cylindrical.type2"
+    e_blind, e_seen = _orientation_error_deg(path, blind), _orientation_error_deg(path, seen)
+    assert e_seen < e_blind - 1.0 and e_seen < 2.5, (e_blind, e_seen)
+    # the 3DTM pose after is the first look's; Pass 3's prediction is the new correction's
+    np.testing.assert_allclose(s.after.T_W_O, b.after.T_W_O)

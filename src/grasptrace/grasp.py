@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasptrace.contacts import ContactWeb, contact_web
+from grasptrace.correction import AfterEvidence
 from grasptrace.errors import ConfigError
 from grasptrace.fingers import FingersConfig, VirtualFingers, virtual_fingers
 from grasptrace.hand import HandSegments
@@ -32,6 +33,7 @@ __all__ = [
     "recognize_grasp",
     "grasp_at_frame",
     "hold_hands",
+    "after_evidence",
 ]
 
 
@@ -127,11 +129,11 @@ class GraspRecognition:
         return None if self.label is None else self.label.grasp_class
 
 
-def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold):
+def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold, after):
     reo = None
     T_corr = np.eye(4)
     if config.reorient:
-        reo = reorient(segments, pivot_W, object_W.points, search, touched, hold=hold)
+        reo = reorient(segments, pivot_W, object_W.points, search, touched, hold=hold, after=after)
         T_corr = reo.T_W_correction
     seg_c = segments.transformed(T_corr)
     web = contact_web(seg_c, object_W, config.contact_tolerance)
@@ -153,6 +155,7 @@ def recognize_grasp(
     fingers: FingersConfig | None = None,
     taxonomy: TaxonomyConfig | None = None,
     hold: HandSegments | None = None,
+    after: AfterEvidence | None = None,
 ) -> GraspRecognition:
     """Re-orient the measured hand, then its contact web, virtual fingers and grasp label.
 
@@ -173,6 +176,8 @@ def recognize_grasp(
         The passes' parameters (their defaults when not given).
     hold : HandSegments, optional
         More frames of the hold for the estimate (:func:`hold_hands`).
+    after : grasptrace.correction.AfterEvidence, optional
+        The pose after the task for the estimate (:func:`after_evidence`).
 
     Returns
     -------
@@ -182,7 +187,7 @@ def recognize_grasp(
     fingers, taxonomy = fingers or FingersConfig(), taxonomy or TaxonomyConfig()
     pivot_W = np.asarray(pivot_W, dtype=float)
     reo, T_corr, seg_c, web, vf, label = _chain(
-        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold
+        segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold, after
     )
     warnings = [] if reo is None else list(reo.warnings)
     retry = config.retry_unknown_radius
@@ -190,7 +195,9 @@ def recognize_grasp(
         # [ours] The object moved with the hand, so it was held: a digit the tracker error put
         # beyond the cost radius may have been left off. Search again with the wider radius.
         wide = dataclasses.replace(search, cost_radius=retry)
-        again = _chain(segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, hold)
+        again = _chain(
+            segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, hold, after
+        )
         if again[-1].id not in ("unknown", "none"):
             warnings.append(
                 f"{subject}: the contacts fit no grasp rule though {object_name!r} moved with"
@@ -263,6 +270,7 @@ def grasp_at_frame(
     search: SearchConfig | None = None,
     fingers: FingersConfig | None = None,
     taxonomy: TaxonomyConfig | None = None,
+    after: AfterEvidence | None = None,
 ) -> GraspRecognition:
     """Pass 2 at a subtask's grasp frame: the still hand averaged there, then the chain.
 
@@ -275,7 +283,7 @@ def grasp_at_frame(
         The object's oriented points posed in the world before the task.
     end : int, optional
         The release frame, for the estimate's hold frames (:func:`hold_hands`).
-    touched, subject, object_name, config, search, fingers, taxonomy
+    touched, subject, object_name, config, search, fingers, taxonomy, after
         As for :func:`recognize_grasp`.
 
     Returns
@@ -301,4 +309,55 @@ def grasp_at_frame(
     return recognize_grasp(
         seg_k, pivot, object_W, touched=touched, subject=subject, object_name=object_name,
         config=config, search=search, fingers=fingers, taxonomy=taxonomy, hold=hold,
+        after=after,
     )  # fmt: skip
+
+
+def after_evidence(
+    track: HandTrack,
+    k: int,
+    end: int,
+    model: OrientedPoints,
+    T_W_O_grasp: np.ndarray,
+    T_W_O_after: np.ndarray,
+    *,
+    config: GraspConfig | None = None,
+) -> AfterEvidence:
+    """The pose after the task as evidence for the tracker-error estimate at grasp frame k.
+
+    The measured motion is the sensor's (proximal) from the grasp frame, averaged as Pass 2
+    averages it, to the release, averaged over the ``2 half + 1`` frames that end there (the
+    hand is still holding the object then; after it the hand leaves). Averaging the tracker's
+    position noise (0.5-2 mm per sample) matters: the signal is about 0.3 mm per degree of
+    error. The fingers' (distal) motion is left out: from the glove's noise it adds more error
+    than motion when the hand only carries the object (on the issue-16 tuning suite, pick and
+    place, the RMS at the true correction was median 2.3 mm with Pass 3's distal motion, 0.9
+    mm with the averaged sensor alone).
+
+    Parameters
+    ----------
+    track : HandTrack
+    k, end : int
+        The grasp and the release frame.
+    model : OrientedPoints
+        The object's model (its own frame).
+    T_W_O_grasp, T_W_O_after : (4, 4) float
+        The object's pose when grasped and where 3DTM found it in the 'after' image.
+    config : GraspConfig, optional
+        ``average_s``.
+
+    Returns
+    -------
+    grasptrace.correction.AfterEvidence
+    """
+    half = _average_half_window(track, config or GraspConfig())
+    T_k, _ = track.averaged_pose_at(k, half)
+    T_r, pivot_r = track.averaged_pose_at(max(k, end - half), half)
+    return AfterEvidence(
+        T_W_O_grasp=T_W_O_grasp,
+        T_W_O_moved=T_r @ invert_transform(T_k) @ T_W_O_grasp,
+        pivot_release_W=pivot_r,
+        T_W_O_after=T_W_O_after,
+        points_O=model.points,
+        normals_O=model.normals,
+    )

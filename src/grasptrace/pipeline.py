@@ -4,8 +4,11 @@ Pass 1: motion profiles, breakpoints and phases; the moved objects' poses before
 (elevation-map differencing, then 3DTM). Pass 2: at each grasp frame, re-orient the hand,
 build the contact web, virtual fingers and the grasp label. Pass 3: propagate the correction,
 move the object with the hand (proximal and distal motion), refine its pose after the task by
-3DTM; repetitive motion from the spectrogram of the fingertip polygon area. The passes live in
-their modules; this one only calls them in order and gathers their frozen results.
+3DTM; with ``reorient = "estimate"``, Pass 2 and 3 again for each subtask whose object's
+pose after the task 3DTM found, that pose now evidence on the tracker's error
+(:class:`grasptrace.correction.AfterEvidence`); repetitive motion from the spectrogram of the
+fingertip polygon area. The passes live in their modules; this one only calls them in order
+and gathers their frozen results.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasptrace.config import Config, load_config
-from grasptrace.grasp import grasp_at_frame
+from grasptrace.grasp import after_evidence, grasp_at_frame
 from grasptrace.hand import SEGMENT_INDEX
 from grasptrace.io import Recording, load_recording
 from grasptrace.localization import (
@@ -56,6 +59,72 @@ def _moved(st, track: HandTrack, g, T_W_O_before: np.ndarray):
         contact_points_W=pts,
     )  # fmt: skip
     return dataclasses.replace(motion, frames=motion.frames + k)
+
+
+def _robot(st, track: HandTrack, g, loc, scene, config: Config) -> tuple:
+    """The grasp for a robot (analysis.md §8), from the virtual fingers; () without a web."""
+    if g is None or g.web is None:
+        return ()
+    # the approach: the corrected hand's palm normal (-z of H, hand-model.md)
+    palm_normal = -(g.T_W_correction @ track.T_W_Hs[st.grasp_frame_index])[:3, 2]
+    return tuple(
+        robot_grasps(
+            g.label,
+            g.web,
+            g.fingers,
+            scene.models[loc.name],
+            loc.T_W_O,
+            scene.plane,
+            config=config.robot,
+            approach_W=palm_normal if np.isfinite(palm_normal).all() else None,
+        )  # fmt: skip
+    )
+
+
+def _pass3(st, track: HandTrack, g, loc, recording: Recording):
+    """Pass 3 for one subtask: (motion, predicted pose after, track error, warnings)."""
+    if g is None or g.web is None:
+        return None, None, None, []
+    motion = _moved(st, track, g, loc.T_W_O)
+    w = list(motion.warnings)
+    if st.release_index is None:
+        w.append(f"subtask {st.index}: the object is still held at the end")
+    obj = next((o for o in recording.objects if o.name == loc.name), None)
+    return motion, motion.T_W_Os[-1], track_error(obj, track, motion), w
+
+
+def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Config, lap):
+    """Pass 2 and 3 of a subtask again, the tracker-error estimate given the object's pose
+    after the task (:func:`grasptrace.grasp.after_evidence`): (result, warnings), or None
+    when there is no such pose or the object was not touched, held and put down. (Fingers
+    that moved the object in the hand make the arm's motion a wrong prediction: the term's
+    robust loss then pulls little; a symmetric object turned about its axis, a cap screwed,
+    costs nothing.)"""
+    g, loc = r.grasp, r.localization
+    if (r.after is None or r.after.T_W_O is None or g is None or g.web is None
+            or not loc.touched or st.release_index is None):  # fmt: skip
+        return None
+    model = scene.models[loc.name]
+    evidence = after_evidence(
+        track, st.grasp_frame_index, st.release_index, model, loc.T_W_O, r.after.T_W_O,
+        config=config.grasp,
+    )  # fmt: skip
+    g = grasp_at_frame(
+        track, st.grasp_frame_index, world_points(model, loc.T_W_O), end=st.release_index,
+        touched=loc.touched, subject=f"subtask {st.index}", object_name=loc.name,
+        config=config.grasp, search=config.search, fingers=config.fingers,
+        taxonomy=config.taxonomy, after=evidence,
+    )  # fmt: skip
+    lap("grasp")
+    robot = _robot(st, track, g, loc, scene, config)
+    lap("robot")
+    motion, T_pred, error, w = _pass3(st, track, g, loc, recording)
+    lap("motion")
+    result = dataclasses.replace(
+        r, grasp=g, robot_grasps=robot, motion=motion, T_after_predicted=T_pred,
+        track_error=error,
+    )  # fmt: skip
+    return result, list(g.warnings) + w
 
 
 def analyze(recording: Recording, config: Config | None = None, progress=None) -> Analysis:
@@ -124,27 +193,13 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
             sw += g.warnings
         lap("grasp")
         # ---- the grasp for a robot (analysis.md §8), from the virtual fingers
-        robot = ()
-        if g is not None and g.web is not None:
-            # the approach: the corrected hand's palm normal (-z of H, hand-model.md)
-            palm_normal = -(g.T_W_correction @ track.T_W_Hs[st.grasp_frame_index])[:3, 2]
-            robot = robot_grasps(
-                g.label, g.web, g.fingers, scene.models[loc.name], loc.T_W_O, scene.plane,
-                config=config.robot,
-                approach_W=palm_normal if np.isfinite(palm_normal).all() else None,
-            )  # fmt: skip
+        robot = _robot(st, track, g, loc, scene, config)
         lap("robot")
         # ---- Pass 3: propagate the correction, move the object with the hand
-        motion = T_pred = error = None
-        if g is not None and g.web is not None:
-            motion = _moved(st, track, g, loc.T_W_O)
-            sw += list(motion.warnings)
-            T_pred = motion.T_W_Os[-1]
+        motion, T_pred, error, w = _pass3(st, track, g, loc, recording)
+        sw += w
+        if T_pred is not None:
             last_pose[loc.name] = T_pred
-            if st.release_index is None:
-                sw.append(f"subtask {st.index}: the object is still held at the end")
-            obj = next((o for o in recording.objects if o.name == loc.name), None)
-            error = track_error(obj, track, motion)
         lap("motion")
         results.append(
             SubtaskResult(
@@ -162,7 +217,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 motion=motion,
                 T_after_predicted=T_pred,
                 track_error=error,
-                robot_grasps=tuple(robot),
+                robot_grasps=robot,
             )
         )
         warnings += sw
@@ -185,6 +240,14 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
             results[i] = dataclasses.replace(r, after=after)
             warnings += w
         lap("motion")
+
+    # ---- Pass 2 again where the pose after the task is known (reorient = "estimate")
+    if config.search.reorient == "estimate" and config.search.estimate_after_weight > 0:
+        for i, (st, r) in enumerate(zip(seg.subtasks, results, strict=True)):
+            again = _regrasp(st, r, track, scene, recording, config, lap)
+            if again is not None:
+                results[i], w = again
+                warnings += [x for x in w if x not in warnings]  # the first look's are in
 
     # ---- repetitive motion
     rep = None
