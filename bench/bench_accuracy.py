@@ -419,13 +419,25 @@ def cached_evaluate(path: pathlib.Path, config: Config, tag: str) -> dict:
 
 def method_config(method: str) -> Config:
     """The configuration of a leaf-suite method: a ``SearchConfig.reorient`` value, with
-    ``+holdN`` for the estimate over N frames of the hold (``GraspConfig.hold_frames``)."""
-    name, _, hold = method.partition("+hold")
+    ``+holdN`` for the estimate over N frames of the hold (``GraspConfig.hold_frames``),
+    ``+afterX`` for the after-pose term's weight X (``estimate_after_weight``; ``+after0``
+    without it) and ``+ascaleX`` for its scale X mm (``estimate_after_scale``)."""
+    name, *mods = method.split("+")
     base = Config()
+    search, hold = {"reorient": name}, 0
+    for m in mods:
+        if m.startswith("hold"):
+            hold = int(m[4:])
+        elif m.startswith("ascale"):
+            search["estimate_after_scale"] = float(m[6:]) * 1e-3
+        elif m.startswith("after"):
+            search["estimate_after_weight"] = float(m[5:])
+        else:
+            raise SystemExit(f"unknown method modifier {m!r} in {method!r}")
     return dataclasses.replace(
         base,
-        search=dataclasses.replace(base.search, reorient=name),
-        grasp=dataclasses.replace(base.grasp, hold_frames=int(hold or 0)),
+        search=dataclasses.replace(base.search, **search),
+        grasp=dataclasses.replace(base.grasp, hold_frames=hold),
     )
 
 
@@ -458,7 +470,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--bias-model",
         default="metal",
-        choices=("metal", "penetrating"),
+        choices=("metal", "penetrating", "penetrating-hand"),
         help="tracker error of the leaf suite (simulator bias_model)",
     )
     ap.add_argument(

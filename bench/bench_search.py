@@ -11,9 +11,11 @@ Times are wall clock (perf_counter) and CPU (process_time).
 
 Also times ``reorient = "estimate"`` (:mod:`grasptrace.correction`) on the same scene,
 alternating with the search in the same process, and prints how far each leaves the hand
-from its true orientation (the 8° perturbation). With ``--captured DIR`` (the grasp inputs
-``tools/tuning/tune_reorient.py`` caches: measured hand, pivot, localized object at real simulated
-grasps) both methods are timed on every grasp there (Pass 2 for one grasp, one run each).
+from its true orientation (the 8° perturbation); then the estimate with the pose after the
+task as evidence (the grasp carried and turned, the error held in the tracker's frame). With
+``--captured DIR`` (the grasp inputs ``tools/tuning/tune_reorient.py`` caches: measured hand,
+pivot, localized object at real simulated grasps) both methods are timed on every grasp there
+(Pass 2 for one grasp, one run each).
 
 Run: .venv/bin/python bench/bench_search.py [--repeats N] [--captured DIR]
 (one core: taskset -c 0 ...)
@@ -38,6 +40,7 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from grasptrace import hand  # noqa: E402
+from grasptrace.correction import AfterEvidence  # noqa: E402
 from grasptrace.rotations import axis_angle_matrices  # noqa: E402
 from grasptrace.search import SearchConfig, reorient, reorient_brute_force  # noqa: E402
 from grasptrace.transforms import make_transform  # noqa: E402
@@ -58,6 +61,23 @@ def scene():
     axis = np.array([0.3, 0.8, -0.5])
     R = axis_angle_matrices(axis / np.linalg.norm(axis), np.deg2rad(8.0))
     return segs.transformed(make_transform(R, pivot - R @ pivot)), pivot, P, R
+
+
+def after_scene(P, pivot, R_err):
+    """AfterEvidence for :func:`scene`'s cylinder (its frame W at the grasp): the true hand
+    carried 20 cm and turned 30° about z between grasp and release, the error ``R_err`` held
+    in the tracker's frame about the sensor (the pivot), the pose after exact."""
+    th = np.arctan2(P[:, 2] + 0.0802, P[:, 0] - 0.14)
+    N = np.c_[np.cos(th), np.zeros(len(P)), np.sin(th)]
+    R_turn = Rotation.from_rotvec(np.radians(30.0) * np.array([0.0, 0.0, 1.0])).as_matrix()
+    shift = np.array([0.15, 0.1, 0.05])
+    H_k, H_r = make_transform(np.eye(3), pivot), make_transform(R_turn, pivot + shift)
+    M_k, M_r = make_transform(R_err, pivot), make_transform(R_err @ R_turn, pivot + shift)
+    return AfterEvidence(
+        T_W_O_grasp=np.eye(4), T_W_O_moved=M_r @ np.linalg.inv(M_k),
+        pivot_release_W=pivot + shift, T_W_O_after=H_r @ np.linalg.inv(H_k),
+        points_O=P, normals_O=N,
+    )  # fmt: skip
 
 
 def _status_kb(key):
@@ -166,6 +186,20 @@ def main():
           f" {est.angle_deg:.2f} deg, penetration {est.penetration_after * 1e3:.2f} mm; hand"
           f" orientation error 8.00 deg -> {residual(est.R):.2f} deg (search:"
           f" {residual(paper.R):.2f} deg)")  # fmt: skip
+    # The same grasp carried 20 cm and turned 30° about the vertical with the error held in
+    # the tracker's frame, 3DTM's pose after exact: the after-pose term's cost (and gain).
+    ev = after_scene(P, pivot, R_err)
+    reorient(segs, pivot, P, est_cfg, True, after=ev)  # warm-up
+    c_after, t_after = [], []
+    for _ in range(args.repeats):
+        t, c = time.perf_counter(), time.process_time()
+        est_after = reorient(segs, pivot, P, est_cfg, True, after=ev)
+        t_after.append(time.perf_counter() - t)
+        c_after.append(time.process_time() - c)
+    print(f"reorient='estimate' with the pose after the task ({len(ev.points_O)} points):"
+          f" median {np.median(t_after) * 1000:.1f} ms wall, CPU"
+          f" {np.median(c_after) * 1000:.1f} ms; hand orientation error 8.00 deg ->"
+          f" {residual(est_after.R):.2f} deg")  # fmt: skip
     if args.captured:
         files = sorted(glob.glob(os.path.join(args.captured, "*.pkl")))
         grasps = [e for f in files for e in pickle.loads(open(f, "rb").read())]
