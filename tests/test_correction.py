@@ -314,6 +314,14 @@ def test_the_after_pose_fixes_the_error_the_contacts_cannot_see():
     np.testing.assert_allclose(off.R, blind.R, atol=1e-12)
     cfg = SearchConfig(reorient="estimate")
     np.testing.assert_allclose(reorient(meas, pivot, P, cfg, True, after=ev).R, seen.R)
+    # the second look: near the first look's estimate and the pose's best fit, not the ball
+    start = Rotation.from_matrix(blind.R).as_rotvec()
+    warm = estimate_correction(meas, pivot, P, after=dataclasses.replace(ev, start_W=start))
+    assert residual(warm) < 2.5 and warm.n_evaluated < 0.7 * seen.n_evaluated
+    assert (
+        np.degrees((Rotation.from_matrix(warm.R) * Rotation.from_matrix(seen.R).inv()).magnitude())
+        < 1.0
+    )
     # a pose after that no tracker error explains (the box found 10 cm off) is not used
     moved = make_transform(np.eye(3), [0.1, 0.0, 0.0])
     wrong = dataclasses.replace(ev, T_W_O_after=moved @ ev.T_W_O_after)
@@ -327,6 +335,8 @@ def test_after_evidence_validation():
     _, _, _, ev, _ = held_error_case(np.zeros(3), np.zeros(3), np.zeros(3))
     with pytest.raises(ConfigError, match="pivot_release_W"):
         dataclasses.replace(ev, pivot_release_W=[0.0, np.nan, 0.0])
+    with pytest.raises(ConfigError, match="start_W"):
+        dataclasses.replace(ev, start_W=[0.0, 0.1])
     with pytest.raises(ConfigError, match="one shape"):
         dataclasses.replace(ev, normals_O=ev.normals_O[:-1])
     with pytest.raises(ConfigError, match="finite"):

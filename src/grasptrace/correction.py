@@ -166,6 +166,10 @@ class AfterEvidence:
         The pose 3DTM found in the 'after' image.
     points_O, normals_O : (m, 3) float
         The object's surface points (m) and unit outward normals in its own frame.
+    start_W : (3,) float or None
+        The correction found without this evidence (rotation vector in W, rad), if any: the
+        estimate then refines around it and around the correction that best explains the
+        pose after, instead of searching the whole ``max_deg`` ball again (half the cost).
     """
 
     T_W_O_grasp: np.ndarray
@@ -174,6 +178,7 @@ class AfterEvidence:
     T_W_O_after: np.ndarray
     points_O: np.ndarray
     normals_O: np.ndarray
+    start_W: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for name in ("T_W_O_grasp", "T_W_O_moved", "T_W_O_after"):
@@ -193,7 +198,15 @@ class AfterEvidence:
             )
         if not (np.isfinite(P).all() and np.isfinite(N).all()):
             raise ConfigError("AfterEvidence: points_O and normals_O must be finite")
-        for name, v in (("pivot_release_W", p), ("points_O", P), ("normals_O", N)):
+        arrays = [("pivot_release_W", p), ("points_O", P), ("normals_O", N)]
+        if self.start_W is not None:
+            w0 = np.asarray(self.start_W, dtype=float)
+            if w0.shape != (3,) or not np.isfinite(w0).all():
+                raise ConfigError(
+                    f"AfterEvidence.start_W: expected 3 finite values, found {self.start_W!r}"
+                )
+            arrays.append(("start_W", w0))
+        for name, v in arrays:
             v = v.copy()
             v.flags.writeable = False
             object.__setattr__(self, name, v)
@@ -468,7 +481,8 @@ def estimate_correction(
         The correction (``R`` about the pivot); ``cost_before``/``cost_after`` are the energy
         at the identity and at the estimate, ``candidate_index`` is -1 (no candidate list),
         ``cost_segments`` the segments within ``contact_radius`` after the correction,
-        ``n_feasible`` the grid rotations within ``max_penetration``, ``n_evaluated`` the
+        ``n_feasible`` the first stage's rotations within ``max_penetration`` (the whole
+        grid, or near ``after.start_W`` in a second look), ``n_evaluated`` the
         rotations evaluated. The estimate is the least energy on the finest grid; it is
         reported converged (no warning) when it is not on the boundary of the ``max_deg`` ball.
     """
@@ -491,7 +505,9 @@ def estimate_correction(
         # the task to within the noise scale s: otherwise something else moved it (a pose
         # before or after found wrong, e.g. a near-symmetric object's half-turn; the fingers
         # moving the object in the hand; an error not held) and the term would mislead.
-        best = float(after.rms(rotation_grid(1.0, config.max_deg), geo.pivot).min())
+        fit_grid = rotation_grid(1.0, config.max_deg)
+        fit = after.rms(fit_grid, geo.pivot)
+        best, best_fit_w = float(fit.min()), fit_grid[int(np.argmin(fit))]
         if best > config.after_scale:
             warnings.append(
                 f"no tracker error within {config.max_deg:g}° explains the pose after the task"
@@ -508,7 +524,20 @@ def estimate_correction(
             "segments without geometry (missing keypoints) were left out of the estimate: "
             + missing
         )
-    W = rotation_grid(config.coarse_step_deg, config.max_deg)
+    n_refine = config.n_refine
+    if after is not None and after.start_W is not None:
+        # The second look: near the first look's estimate and the best fit of the pose after
+        # (the term's minimum), at the coarse step; the identity for cost_before.
+        centres = [after.start_W, best_fit_w]
+        W = np.concatenate(
+            [np.zeros((1, 3))]
+            + [rotation_grid(config.coarse_step_deg, 1.5 * config.coarse_step_deg, centre=c)
+               for c in centres]
+        )  # fmt: skip
+        W = W[np.linalg.norm(W, axis=1) <= np.radians(config.max_deg) + 1e-12]
+        n_refine = len(centres)
+    else:
+        W = rotation_grid(config.coarse_step_deg, config.max_deg)
     E, D = evidence.energy(W)
     n_eval = len(W)
     n_feasible = int(np.sum(np.max(np.maximum(-np.where(np.isfinite(D), D, 0), 0), axis=1)
@@ -521,7 +550,7 @@ def estimate_correction(
     for i in order:
         if all(np.linalg.norm(W[i] - s) > 1.5 * step for s in seeds):
             seeds.append(W[i])
-        if len(seeds) >= config.n_refine:
+        if len(seeds) >= n_refine:
             break
     best_w, best_e = W[order[0]], float(E[order[0]])
     for s in seeds:

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from grasptrace.contacts import ContactWeb, contact_web
 from grasptrace.correction import AfterEvidence
@@ -322,6 +323,7 @@ def after_evidence(
     T_W_O_after: np.ndarray,
     *,
     config: GraspConfig | None = None,
+    first_look: Reorientation | None = None,
 ) -> AfterEvidence:
     """The pose after the task as evidence for the tracker-error estimate at grasp frame k.
 
@@ -345,6 +347,8 @@ def after_evidence(
         The object's pose when grasped and where 3DTM found it in the 'after' image.
     config : GraspConfig, optional
         ``average_s``.
+    first_look : Reorientation, optional
+        The correction found without this evidence (``AfterEvidence.start_W``).
 
     Returns
     -------
@@ -360,4 +364,7 @@ def after_evidence(
         T_W_O_after=T_W_O_after,
         points_O=model.points,
         normals_O=model.normals,
+        start_W=None
+        if first_look is None
+        else Rotation.from_matrix(first_look.T_W_correction[:3, :3]).as_rotvec(),
     )

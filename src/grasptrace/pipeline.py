@@ -107,7 +107,7 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
     model = scene.models[loc.name]
     evidence = after_evidence(
         track, st.grasp_frame_index, st.release_index, model, loc.T_W_O, r.after.T_W_O,
-        config=config.grasp,
+        config=config.grasp, first_look=g.reorientation,
     )  # fmt: skip
     g = grasp_at_frame(
         track, st.grasp_frame_index, world_points(model, loc.T_W_O), end=st.release_index,
