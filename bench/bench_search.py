@@ -15,9 +15,10 @@ from its true orientation (the 8° perturbation); then the estimate with the pos
 task as evidence (the grasp carried and turned, the error held in the tracker's frame). With
 ``--captured DIR`` (the grasp inputs ``tools/tuning/tune_reorient.py`` caches: measured hand,
 pivot, localized object at real simulated grasps) both methods are timed on every grasp there
-(Pass 2 for one grasp, one run each).
+(Pass 2 for one grasp, one run each). With ``--recordings DIR`` (simulated recordings): the
+CPU time of Pass 2 per grasp inside ``analyze`` with ``reorient = "estimate"``, both looks.
 
-Run: .venv/bin/python bench/bench_search.py [--repeats N] [--captured DIR]
+Run: .venv/bin/python bench/bench_search.py [--repeats N] [--captured DIR] [--recordings DIR]
 (one core: taskset -c 0 ...)
 """
 
@@ -80,6 +81,42 @@ def after_scene(P, pivot, R_err):
     )  # fmt: skip
 
 
+def pipeline_pass2(folder):
+    """CPU time of Pass 2 per subtask in ``analyze`` (reorient = "estimate"): the first look
+    and, where 3DTM found the pose after the task, the second (``pipeline._regrasp``)."""
+    import collections
+    import pathlib
+
+    from grasptrace import pipeline
+    from grasptrace.config import Config
+    from grasptrace.io import load_recording
+
+    per = collections.defaultdict(float)
+    looks = collections.Counter()
+    inner = pipeline.grasp_at_frame
+
+    def timed(*a, **k):
+        c = time.process_time()
+        out = inner(*a, **k)
+        per[(current, k["subject"])] += time.process_time() - c
+        looks[(current, k["subject"])] += 1
+        return out
+
+    pipeline.grasp_at_frame = timed
+    base = Config()
+    cfg = dataclasses.replace(base, search=dataclasses.replace(base.search, reorient="estimate"))
+    paths = sorted(p for p in pathlib.Path(folder).iterdir() if (p / "recording.toml").is_file())
+    for current in paths:
+        pipeline.analyze(load_recording(current), cfg)
+    pipeline.grasp_at_frame = inner
+    for n in (1, 2):
+        cs = np.array([v for key, v in per.items() if looks[key] == n]) * 1000
+        if cs.size:
+            print(f"Pass 2 per grasp in the pipeline, 'estimate', {n} look(s), {cs.size} grasps"
+                  f" of {len(paths)} recordings: CPU median {np.median(cs):.1f} ms, p90"
+                  f" {np.percentile(cs, 90):.1f} ms, max {cs.max():.1f} ms")  # fmt: skip
+
+
 def _status_kb(key):
     """A Vm* field (VmRSS, VmHWM, ...) of /proc/self/status in kB (None where unavailable)."""
     try:
@@ -123,7 +160,14 @@ def main():
     ap.add_argument(
         "--captured", default=None, help="folder of tools/tuning/tune_reorient.py pickles"
     )
+    ap.add_argument(
+        "--recordings", default=None,
+        help="folder of recordings: CPU per grasp of Pass 2 in the pipeline, both looks",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.recordings:
+        pipeline_pass2(args.recordings)
+        return
     segs, pivot, P, R_err = scene()
     reorient(segs, pivot, P)  # warm-up (imports, candidate cache)
     times, cpu = [], []
