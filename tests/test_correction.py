@@ -197,13 +197,10 @@ def test_hold_frames_that_repeat_the_grasp_frame_change_nothing():
     np.testing.assert_allclose(reorient(meas, pivot, table, est, True, hold=hold).R, one.R)
 
 
-def box_under_the_palm(table, n, depth=0.04, step=0.003):
-    """The table patch as the top face of a box ``depth`` deep: its points and outward unit
-    normals in W (the top face, then the four sides and the bottom)."""
+def box_under_the_palm(table, n, u, depth=0.04, step=0.003):
+    """The table patch (of :func:`hand_on_plane`: normal n, in-plane axis u) as the top face of
+    a box ``depth`` deep: its points and outward unit normals in W (both faces of each axis)."""
     centre = table.mean(axis=0)
-    u = table[1] - table[0]
-    u -= (u @ n) * n
-    u /= np.linalg.norm(u)
     v = np.cross(n, u)
     cu, cv = (table - centre) @ u, (table - centre) @ v
     lo, hi = np.array([cu.min(), cv.min(), -depth]), np.array([cu.max(), cv.max(), 0.0])
@@ -233,7 +230,7 @@ def held_error_case(err, turn, shift):
     segments at the grasp, the pivot, the box's points in W and the AfterEvidence an exact
     3DTM would give (the object frame is W at the grasp)."""
     seg, pivot, table, n, u = hand_on_plane()
-    P, N = box_under_the_palm(table, n)
+    P, N = box_under_the_palm(table, n, u)
     E = Rotation.from_rotvec(err).as_matrix()
     H_true_k = make_transform(np.eye(3), pivot)
     H_true_r = make_transform(Rotation.from_rotvec(turn).as_matrix(), pivot + shift)
