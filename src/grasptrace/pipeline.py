@@ -97,9 +97,9 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
     """Pass 2 and 3 of a subtask again, the tracker-error estimate given the object's pose
     after the task (:func:`grasptrace.grasp.after_evidence`): (result, warnings), or None
     when there is no such pose or the object was not touched, held and put down. (Fingers
-    that moved the object in the hand make the arm's motion a wrong prediction: the term's
-    robust loss then pulls little; a symmetric object turned about its axis, a cap screwed,
-    costs nothing.)"""
+    that moved the object in the hand make the arm's motion a wrong prediction: the estimate
+    then drops the evidence when no tracker error explains it; a symmetric object turned about
+    its axis, a cap screwed, costs nothing.)"""
     g, loc = r.grasp, r.localization
     if (r.after is None or r.after.T_W_O is None or g is None or g.web is None
             or not loc.touched or st.release_index is None):  # fmt: skip
@@ -248,6 +248,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
             if again is not None:
                 results[i], w = again
                 warnings += [x for x in w if x not in warnings]  # the first look's are in
+                say(f"subtask {st.index}: grasp {results[i].grasp_id} with the pose after the task")
 
     # ---- repetitive motion
     rep = None
