@@ -309,6 +309,11 @@ def test_the_after_pose_fixes_the_error_the_contacts_cannot_see():
         meas, pivot, P, after=ev, config=dataclasses.replace(CorrectionConfig(), after_weight=0.0)
     )
     np.testing.assert_allclose(off.R, blind.R, atol=1e-12)
+    off_warm = estimate_correction(
+        meas, pivot, P, after=dataclasses.replace(ev, start_W=np.zeros(3)),
+        config=dataclasses.replace(CorrectionConfig(), after_weight=0.0),
+    )  # fmt: skip
+    np.testing.assert_allclose(off_warm.R, blind.R, atol=1e-12)
     cfg = SearchConfig(reorient="estimate")
     np.testing.assert_allclose(reorient(meas, pivot, P, cfg, True, after=ev).R, seen.R)
     # the second look: near the first look's estimate and the pose's best fit, not the ball

@@ -416,7 +416,7 @@ class _Evidence:
         self.geos = list(geos)
         self.w = w
         self.config = config
-        self.after = after if config.after_weight > 0 else None
+        self.after = after
 
     def after_term(self, W: np.ndarray) -> np.ndarray:
         """(k,) the after-pose term at the rotation vectors W (k, 3); zeros without it."""
@@ -500,7 +500,9 @@ def estimate_correction(
             if hold.valid[i].any()
         ]
     warnings: list[str] = []
-    if after is not None and config.after_weight > 0:
+    if config.after_weight == 0:
+        after = None  # the term is off: no gate, no second-look search either
+    if after is not None:
         # [ours] Used only where some tracker error within max_deg explains the pose after
         # the task to within the noise scale s: otherwise something else moved it (a pose
         # before or after found wrong, e.g. a near-symmetric object's half-turn; the fingers
