@@ -199,6 +199,8 @@ def evaluate(rec_path: pathlib.Path, config: Config) -> dict:
             "object_found": f.object_name,
             "repetitive_true": tr.get("repetitive"),
             "repetitive_found": [dataclasses.asdict(iv) for iv in f.repetitive],
+            "dominant_true": (tr.get("motion") or {}).get("dominant"),
+            "dominant_found": None if f.motion is None else f.motion.dominant,
         }
         row.update(_orientation_errors(rec_path, an, f))
         mesh = meshes.get(tr["object"])
@@ -322,6 +324,15 @@ def summarize(rows: list[dict], label: str) -> list[str]:
         lines.append(
             f"- object trajectory during manipulation: median of per-subtask medians"
             f" {1000 * statistics.median(tj):.1f} mm (n = {len(tj)})"
+        )
+    dom = [p for p in pairs if p.get("dominant_true") and p.get("dominant_found")]
+    if dom:
+        ok = {d: sum(p["dominant_found"] == d for p in dom if p["dominant_true"] == d)
+              for d in ("proximal", "distal")}  # fmt: skip
+        n = {d: sum(p["dominant_true"] == d for p in dom) for d in ("proximal", "distal")}
+        lines.append(
+            f"- dominant motion (Pass 3) right: {sum(ok.values())}/{len(dom)}"
+            f" (proximal {ok['proximal']}/{n['proximal']}, distal {ok['distal']}/{n['distal']})"
         )
     # repetition over matched subtasks
     tp = fp = fn = 0

@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from grasptrace.hand import GLOVE18_COLUMNS, HandModel, segments_from_glove
-from grasptrace.motion import object_motion, propagate_correction, weighted_rigid_fit
+from grasptrace.motion import (
+    object_motion,
+    propagate_correction,
+    smoothed_path,
+    weighted_rigid_fit,
+)
 from grasptrace.transforms import apply_transform, invert_transform, make_transform, rot_x, rot_z
 
 
@@ -69,6 +75,50 @@ def test_distal_motion_of_fingers_moves_object():
     centroid_start = (w @ kp[0, [4, 8, 12, 16]]) / w.sum()
     moved = m.T_W_Os[-1, :3, 3] - T_W_O_k[:3, 3]
     assert np.linalg.norm(moved - (centroid_end - centroid_start)) < 0.01
+
+
+def test_smoothed_path_keeps_smooth_paths_and_quiets_noise():
+    """A path of degree ≤ 2 and a half circle keep their lengths; 1 mm of white noise on a
+    30-cm line adds 0.41 m to the raw path and < 1 cm to the smoothed one."""
+    s = np.linspace(0.0, 1.0, 301)
+    line = np.column_stack([0.3 * s, 0 * s, 0 * s])
+    quad = np.column_stack([0.3 * s**2, 0.1 * s, 0 * s])
+    th = np.pi * s
+    arc = np.column_stack([0.1 * np.cos(th), 0.1 * np.sin(th), 0 * s])
+    assert smoothed_path(line, window=21) == pytest.approx(0.3, abs=1e-12)
+    assert smoothed_path(quad, window=21) == pytest.approx(smoothed_path(quad, window=0), abs=1e-12)
+    assert smoothed_path(arc, window=21) == pytest.approx(0.1 * np.pi, rel=1e-5)
+    noisy = line + np.random.default_rng(1).normal(0.0, 0.001, line.shape)
+    assert smoothed_path(noisy, window=0) > 0.7
+    assert smoothed_path(noisy, window=21) == pytest.approx(0.3, abs=0.01)
+    assert smoothed_path(line[:1], window=21) == 0.0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_glove_noise_does_not_make_a_carried_object_distal(seed):
+    """A hand carries a pinched object 30 cm in 3 s at 100 Hz, its glove with 2° of white
+    noise per joint: the fingers' jitter in the hand is no distal motion once smoothed (the
+    profiles' 0.2 s window, 21 frames); unsmoothed, the jitter's path is the longer."""
+    rng = np.random.default_rng(seed)
+    n = 300
+    s = np.linspace(0.0, 1.0, n)
+    s = 3 * s**2 - 2 * s**3  # a reach's smooth speed profile
+    T_W_Hs = make_transform(
+        rot_z(0.3 * s), np.column_stack([0.3 * s, 0 * s, 0.2 + 0.05 * np.sin(np.pi * s)])
+    )
+    glove = np.deg2rad(np.full((n, 18), 30.0) + rng.normal(0.0, 2.0, (n, 18)))
+    kp, seg = _hand(n, T_W_Hs, glove)
+    ids = np.array([3, 6, 9])  # thumb, index, middle distal
+    pts = kp[0, [4, 8, 12]]
+    T_W_O_k = make_transform(np.eye(3), pts.mean(axis=0))
+    kw = dict(k=0, end=n - 1, T_W_O_k=T_W_O_k, contact_segment_ids=ids, contact_points_W=pts)
+    smoothed = object_motion(seg, T_W_Hs, window=21, **kw)
+    raw = object_motion(seg, T_W_Hs, window=0, **kw)
+    assert smoothed.dominant == "proximal"
+    assert smoothed.distal_path_m < 0.4 * smoothed.proximal_path_m
+    assert raw.dominant == "distal"  # the paper's unsmoothed paths: the failure fixed here
+    # the trajectory itself does not depend on how the paths are measured
+    assert np.array_equal(smoothed.T_W_Os, raw.T_W_Os)
 
 
 def test_propagate_correction_is_hand_fixed():

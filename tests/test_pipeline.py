@@ -36,6 +36,9 @@ def test_the_cap_turned_on_its_jar_is_localized_on_the_jar(screw):
     assert np.linalg.norm(st.T_before[:3, 3] - T_true[:3, 3]) < 0.002
     assert abs(st.T_before[:3, 2] @ T_true[:3, 2]) > 0.999
     assert st.repetitive  # the turning strokes
+    # the fingers turned it, the arm did not carry it (Pass 3's paths, smoothed)
+    assert st.motion.dominant == truth["motion"]["dominant"] == "distal"
+    assert st.motion.distal_path_m > 2 * st.motion.proximal_path_m
 
 
 def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_radius(tmp_path):

@@ -5,6 +5,14 @@ The grasp transform ``G(t) = T_W_H(t) · D(t)`` combines the proximal motion (ar
 contact points of the touching segments from the grasp frame k to frame t (precision
 handling). The object follows the total motion ``ΔT(k, t) = G(t) · G(k)⁻¹``:
 ``T_W_O(t) = ΔT(k, t) · T_W_O(k)`` [paper, eq. 1].
+
+Which of the two dominates [paper: "which component of the hand/arm motion is contributing
+to the object motion"]: the longer path of the object's centre, each path measured on the
+motion smoothed like the motion profiles (analysis.md §1, Savitzky–Golay 0.2 s) [ours]. Why
+smoothed: glove and tracker noise is broadband while people move their hands below a few
+hertz, and a path length sums the noise of every frame: unsmoothed, 2° of glove noise made a
+carried object's distal path as long as the arm's carrying it (the simulator's tuning suites,
+BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasptrace.hand import SEGMENT_WEIGHTS, HandSegments
+from grasptrace.profiles import smooth_rows
 from grasptrace.transforms import apply_transform, invert_transform, make_transform
 
 __all__ = [
@@ -23,6 +32,7 @@ __all__ = [
     "anchor_points",
     "weighted_rigid_fit",
     "object_motion",
+    "smoothed_path",
 ]
 
 
@@ -39,9 +49,10 @@ class ObjectMotion:
     D : (m, 4, 4) float
         Distal motions in H from frame k (identity at k).
     dominant : {"proximal", "distal"}
-        Which motion moved the object's centre further.
+        Which motion moved the object's centre further (the module's docstring says how).
     proximal_path_m, distal_path_m : float
-        Path lengths of the object's centre due to each motion, m.
+        Path lengths of the object's centre (its frame's origin) due to each motion, measured
+        on the smoothed motion (:func:`smoothed_path`), m.
     warnings : tuple of str
     """
 
@@ -171,6 +182,29 @@ def weighted_rigid_fit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.nd
     return make_transform(R, t)
 
 
+def smoothed_path(points: np.ndarray, *, window: int, order: int = 2) -> float:
+    """Length of a point's path over frames, its frame-to-frame steps smoothed first.
+
+    Parameters
+    ----------
+    points : (m, 3) float
+        The point's positions, m.
+    window, order : int
+        Savitzky–Golay window (frames, odd; 0: no smoothing) and polynomial order
+        (:func:`grasptrace.profiles.savgol_window`). A polynomial path of degree ≤ order
+        keeps its length.
+
+    Returns
+    -------
+    float
+        m; 0 for fewer than two positions.
+    """
+    if len(points) < 2:
+        return 0.0
+    steps = smooth_rows(np.diff(np.asarray(points, dtype=float), axis=0), window, order)
+    return float(np.linalg.norm(steps, axis=1).sum())
+
+
 def object_motion(
     segments: HandSegments,
     T_W_Hs: np.ndarray,
@@ -180,6 +214,8 @@ def object_motion(
     T_W_O_k: np.ndarray,
     contact_segment_ids: np.ndarray,
     contact_points_W: np.ndarray,
+    window: int = 0,
+    order: int = 2,
 ) -> ObjectMotion:
     """The object's trajectory from the grasp frame k to frame ``end`` (inclusive).
 
@@ -197,6 +233,9 @@ def object_motion(
         Segments of the contact web (SEGMENT_NAMES indices).
     contact_points_W : (c, 3) float
         Contact points on the hand's surface at frame k.
+    window, order : int
+        Smoothing of both motions before their paths are measured (:func:`smoothed_path`;
+        the pipeline gives analysis.md §1's window, 0 leaves the paths unsmoothed).
 
     Returns
     -------
@@ -234,12 +273,12 @@ def object_motion(
     G = T_hand @ D
     delta = G @ invert_transform(G[0])
     T_W_Os = delta @ T_W_O_k
-    # Which motion moved the object's centre: compare path lengths.
+    # Which motion moved the object's centre further, on the smoothed motion.
     c_W = T_W_O_k[:3, 3]
     c_H = apply_transform(invert_transform(T_hand[0]), c_W)
     prox = apply_transform(T_hand, np.broadcast_to(c_H, (frames.size, 3)))
     dist = apply_transform(D, np.broadcast_to(c_H, (frames.size, 3)))
-    prox_path = float(np.linalg.norm(np.diff(prox, axis=0), axis=1).sum())
-    dist_path = float(np.linalg.norm(np.diff(dist, axis=0), axis=1).sum())
+    prox_path = smoothed_path(prox, window=window, order=order)
+    dist_path = smoothed_path(dist, window=window, order=order)
     dominant = "proximal" if prox_path >= dist_path else "distal"
     return ObjectMotion(frames, T_W_Os, D, dominant, prox_path, dist_path, tuple(warnings))

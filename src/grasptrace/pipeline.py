@@ -33,7 +33,7 @@ from grasptrace.localization import (
 )
 from grasptrace.motion import object_motion, propagate_correction
 from grasptrace.output import atomic_output_dir
-from grasptrace.profiles import compute_profiles
+from grasptrace.profiles import compute_profiles, savgol_window
 from grasptrace.progress import Progress
 from grasptrace.repetition import detect_repetition
 from grasptrace.robot import robot_grasps
@@ -45,7 +45,7 @@ from grasptrace.transforms import invert_transform
 __all__ = ["SubtaskResult", "Analysis", "analyze", "analyze_to_folder", "AnalyzeResult"]
 
 
-def _moved(st, track: HandTrack, g, T_W_O_before: np.ndarray):
+def _moved(st, track: HandTrack, g, T_W_O_before: np.ndarray, window: int, order: int):
     """Pass 3 during manipulation: the object moved with the corrected hand, frames k..end."""
     k = st.grasp_frame_index
     end = st.release_index if st.release_index is not None else track.n - 1
@@ -56,7 +56,7 @@ def _moved(st, track: HandTrack, g, T_W_O_before: np.ndarray):
     pts = np.array([c.hand_point for c in g.web.contacts]).reshape(-1, 3)
     motion = object_motion(
         seg_m, T_W_Hs_c, k=0, end=end - k, T_W_O_k=T_W_O_before, contact_segment_ids=ids,
-        contact_points_W=pts,
+        contact_points_W=pts, window=window, order=order,
     )  # fmt: skip
     return dataclasses.replace(motion, frames=motion.frames + k)
 
@@ -81,11 +81,14 @@ def _robot(st, track: HandTrack, g, loc, scene, config: Config) -> tuple:
     )
 
 
-def _pass3(st, track: HandTrack, g, loc, recording: Recording):
+def _pass3(st, track: HandTrack, g, loc, recording: Recording, config: Config):
     """Pass 3 for one subtask: (motion, predicted pose after, track error, warnings)."""
     if g is None or g.web is None:
         return None, None, None, []
-    motion = _moved(st, track, g, loc.T_W_O)
+    p = config.profiles  # the paths of Pass 3 are measured as the profiles are smoothed
+    window = savgol_window(recording.rate_hz, p.smoothing_s, p.smoothing_order,
+                           p.no_smoothing_rate_hz)  # fmt: skip
+    motion = _moved(st, track, g, loc.T_W_O, window, p.smoothing_order)
     w = list(motion.warnings)
     if st.release_index is None:
         w.append(f"subtask {st.index}: the object is still held at the end")
@@ -118,7 +121,7 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
     lap("grasp")
     robot = _robot(st, track, g, loc, scene, config)
     lap("robot")
-    motion, T_pred, error, w = _pass3(st, track, g, loc, recording)
+    motion, T_pred, error, w = _pass3(st, track, g, loc, recording, config)
     lap("motion")
     result = dataclasses.replace(
         r, grasp=g, robot_grasps=robot, motion=motion, T_after_predicted=T_pred,
@@ -196,7 +199,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         robot = _robot(st, track, g, loc, scene, config)
         lap("robot")
         # ---- Pass 3: propagate the correction, move the object with the hand
-        motion, T_pred, error, w = _pass3(st, track, g, loc, recording)
+        motion, T_pred, error, w = _pass3(st, track, g, loc, recording, config)
         sw += w
         if T_pred is not None:
             last_pose[loc.name] = T_pred

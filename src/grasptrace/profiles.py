@@ -31,6 +31,7 @@ __all__ = [
     "fingertip_polygon_area",
     "check_uniform_timeline",
     "savgol_window",
+    "smooth_rows",
 ]
 
 
@@ -213,7 +214,9 @@ def _fill_invalid(t: np.ndarray, x: np.ndarray, valid: np.ndarray) -> np.ndarray
     return out.reshape(x.shape)
 
 
-def _smooth(x: np.ndarray, window: int, order: int) -> np.ndarray:
+def smooth_rows(x: np.ndarray, window: int, order: int) -> np.ndarray:
+    """Savitzky–Golay smoothing along axis 0 (``x`` unchanged when ``window`` is 0 or longer
+    than ``x``): the one smoothing of positions over time (analysis.md §1)."""
     if window == 0 or x.shape[0] < window:
         return x
     return savgol_filter(x, window, order, axis=0, mode="interp")
@@ -277,7 +280,7 @@ def compute_profiles(
 
     iu, ju = np.triu_indices(5, k=1)
     dists = np.linalg.norm(tips[:, iu] - tips[:, ju], axis=2)  # (n, 10)
-    ddist = np.gradient(_smooth(dists, window, config.smoothing_order), dt, axis=0)
+    ddist = np.gradient(smooth_rows(dists, window, config.smoothing_order), dt, axis=0)
     finger_motion = np.sqrt(np.mean(ddist**2, axis=1))
 
     speed = None
@@ -303,7 +306,7 @@ def compute_profiles(
                 "linearly interpolated from the neighbouring measured frames"
             )
             origin = _fill_invalid(t, origin, origin_valid)
-        smooth = _smooth(origin, window, config.smoothing_order)
+        smooth = smooth_rows(origin, window, config.smoothing_order)
         vel = np.gradient(smooth, dt, axis=0)
         speed = np.linalg.norm(vel, axis=1)
         height = smooth[:, 2].copy()

@@ -526,7 +526,7 @@ def _report_html(data: ReportData, figures: dict, views: dict, notes: list[str])
         if m:
             sec.append(
                 f"<p>Object motion: <b>{_e(m.get('dominant'))}</b> dominant; path of the"
-                f" object's centre due to the hand's motion (proximal)"
+                f" object's centre (smoothed like the profiles) due to the hand's motion (proximal)"
                 f" {_num(m.get('proximal_path_m'), 100, 1, 'cm')}, due to the fingers' motion"
                 f" in the hand (distal) {_num(m.get('distal_path_m'), 100, 1, 'cm')}; trajectory"
                 f" <a href='{_e(m.get('trajectory_file'))}'>{_e(m.get('trajectory_file'))}</a></p>"
