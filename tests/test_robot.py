@@ -429,6 +429,48 @@ def _pinch(p_thumb, p_index, n_thumb, n_index):
     return web, vf
 
 
+def test_a_thin_plate_pinched_off_centre_is_squeezed_across_its_faces():
+    # A key-like plate 3 mm thick, 30 mm wide, 60 mm tall, pinched with the thumb's tip and
+    # the index's side 20 mm apart along its faces: the contacts' line runs 81 degrees off
+    # the faces' normal, but the normals face each other, so the jaw closes across the 3 mm
+    # (the person's opposition), not across the 30 mm width.
+    model = oriented_points_from_mesh(trimesh.creation.box((0.03, 0.003, 0.06)))
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web, vf = _pinch([-0.01, -0.0015, 0.045], [0.01, 0.0015, 0.045], [0, -1, 0], [0, 1, 0])
+    kw = dict(grippers=("parallel_jaw",), approach_W=np.array([0.0, 0.0, -1.0]))
+    (g,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, model, T, TABLE, **kw)
+    assert g.made and g.force_closure
+    np.testing.assert_allclose(np.abs(g.closing_axis_object), [0, 1, 0], atol=1e-9)
+    assert g.opening_m == pytest.approx(0.003 + 2 * RobotConfig().clearance, abs=1e-6)
+    assert g.adjustment["axis_tilt_deg"] == pytest.approx(math.degrees(math.atan(0.02 / 0.003)))
+    # mapped on the contacts' line (opposed_normals_deg 0, §8's words) it squeezes the width
+    (w,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, model, T, TABLE, **kw,
+                        config=RobotConfig(opposed_normals_deg=0.0))  # fmt: skip
+    assert w.made and w.opening_m > 0.025
+    assert abs(w.closing_axis_object[1]) < 0.2
+
+
+def test_the_opposing_side_is_the_finger_pushing_against_the_thumb():
+    # Thumb on the box's -y face, the index on its +x face (a neighbouring face), the middle
+    # finger on its +y face: two virtual fingers of one member each besides the thumb's. The
+    # one pushing against the thumb (the middle) is the opposing side, whatever the order of
+    # the groups; the jaw closes along y.
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web = web_of(contact("thumb_dist", [0.0, -0.025, 0.05], [0, -1, 0]),
+                 contact("index_dist", [0.02, 0.0, 0.05], [1, 0, 0]),
+                 contact("middle_dist", [0.005, 0.025, 0.05], [0, 1, 0]))  # fmt: skip
+    for groups in (
+        ((("index",), [-1, 0, 0]), (("middle",), [0, -1, 0])),
+        ((("middle",), [0, -1, 0]), (("index",), [-1, 0, 0])),
+    ):
+        vf = fingers_of((("thumb",), [0, 1, 0]), *groups)
+        (g,) = robot_grasps("nonvolar.fingertip.prismatic.3", web, vf, box_model(), T, TABLE,
+                            grippers=("parallel_jaw",), approach_W=-np.eye(3)[2])  # fmt: skip
+        assert g.made and g.force_closure
+        assert g.from_virtual_fingers == (("thumb",), ("middle",))
+        assert abs(g.closing_axis_object[1]) > 0.99
+
+
 def test_a_square_stick_squeezed_across_its_diagonal_rests_on_two_edges_force_closure():
     # A 25 x 25 mm stick turned 45 degrees about its length: the pads closing along its
     # diagonal stop on two opposite edges. An edge on a flat pad shares the pad's tangent
@@ -528,9 +570,10 @@ def test_pads_flat_on_faces_come_before_pads_on_edges():
     assert g.adjustment["axis_tilt_deg"] == pytest.approx(20.0, abs=1e-9)
     np.testing.assert_allclose(g.closing_axis_object, [0, -1, 0], atol=1e-9)
     np.testing.assert_allclose(g.normals_object, [[0, -1, 0], [0, 1, 0]], atol=1e-12)
-    # the edge grasp at no tilt is antipodal too, with less resistance
+    # the edge grasp at no tilt (mapped on the contacts' line, §8's words) is antipodal too,
+    # with less resistance
     (e,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
                         approach_W=np.array([0.0, 0.0, -1.0]),
-                        config=RobotConfig(axis_tilts=(0.0,)))  # fmt: skip
+                        config=RobotConfig(axis_tilts=(0.0,), opposed_normals_deg=0.0))  # fmt: skip
     assert e.made and e.force_closure and e.adjustment["axis_tilt_deg"] == 0.0
     assert e.epsilon < g.epsilon

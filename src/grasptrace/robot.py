@@ -380,6 +380,13 @@ class RobotConfig:
         normals, the person's soft fingertips may sit off them].
     max_axis_tilt_deg : float
         No tilt when the two axes differ by more than this, degrees [ours].
+    opposed_normals_deg : float
+        When the two sides' mean contact normals are antiparallel to within this, degrees,
+        the closing axis is mapped along the axis they agree on, and tilted back toward the
+        contacts' line only as an adjustment [ours: two sides whose surfaces face each other
+        squeeze along their normals; where a thin object is pinched, soft fingertips sit
+        centimetres apart along its faces and the line between their centroids runs along
+        the object, not across it]. 0 maps every grasp to the contacts' line (§8's words).
     max_quality_trials : int
         Passing candidates of a three-finger grasp tried for force closure (each needs a
         6-D convex hull), in order of least change [ours].
@@ -415,6 +422,7 @@ class RobotConfig:
     material_gap: float = 0.01
     axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
     max_axis_tilt_deg: float = 60.0
+    opposed_normals_deg: float = 20.0
     max_quality_trials: int = 3
     clearance: float = 0.001
     edge_ring: float = 2.0
@@ -422,7 +430,7 @@ class RobotConfig:
 
     def __post_init__(self) -> None:
         for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
-                     "patch_band", "clearance", "edge_ring"):  # fmt: skip
+                     "patch_band", "clearance", "edge_ring", "opposed_normals_deg"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"RobotConfig.{name}: expected a finite value >= 0, found {v!r}")
@@ -581,7 +589,16 @@ def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
         # The thumb's virtual finger and the palm make everything: the palm opposes the rest.
         rest = [tuple(u for u in plus if u != "palm")]
         plus = ("palm",)
-    minus = max(rest, key=len) if rest else ()
+    # §8: the largest other virtual finger; among equally large ones [ours] the one pushing
+    # most against the first side (the opposition that holds the object; a finger on a
+    # neighbouring face only steadies it)
+    d_first = _mean_direction(fingers, plus) if plus is not None else None
+
+    def opposition(g) -> float:
+        d = _mean_direction(fingers, g)
+        return 0.0 if d is None or d_first is None else -float(d_first @ d)
+
+    minus = max(rest, key=lambda g: (len(g), opposition(g))) if rest else ()
 
     def points(members):
         return np.array([c.position for c in web.contacts
@@ -596,6 +613,7 @@ def _sides(web: ContactWeb, fingers: VirtualFingers, palm_touches: bool):
 class _Frame:
     R_O_G0s: np.ndarray  # (A, 3, 3) mapped frames, one per closing-axis tilt
     tilts_deg: np.ndarray  # (A,) how far each closing axis is from the contacts' line
+    change_deg: np.ndarray  # (A,) how far each is from the mapped axis (the search's cost)
     origin_O: np.ndarray  # contacts' middle in O
     contact_y: np.ndarray  # (A, 2) y of the +y and -y sides' contact centroids; NaN: none
     sides: tuple[tuple[str, ...], tuple[str, ...]]
@@ -634,8 +652,18 @@ def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, confi
                                  if (digit_of(c.segment) or "palm") in minus], axis=0))  # fmt: skip
         y_n = None if n_plus is None or n_minus is None else _unit(n_plus - n_minus)
         tilt = 0.0 if y_n is None else math.degrees(math.acos(float(np.clip(y @ y_n, -1, 1))))
-        if y_n is not None and 0.0 < tilt <= config.max_axis_tilt_deg:
-            axes = [(_slerp(y, y_n, f), f * tilt) for f in config.axis_tilts]
+        opposed = (
+            y_n is not None
+            and config.opposed_normals_deg > 0.0
+            and float(n_plus @ -n_minus) >= math.cos(math.radians(config.opposed_normals_deg))
+            and y @ y_n > 0.0
+        )
+        if opposed and tilt > 0.0:
+            # mapped along the normals; the tilts go back toward the contacts' line
+            axes = [(_slerp(y_n, y, f), (1.0 - f) * tilt, f * tilt) for f in config.axis_tilts
+                    if f * tilt <= config.max_axis_tilt_deg]  # fmt: skip
+        elif y_n is not None and 0.0 < tilt <= config.max_axis_tilt_deg:
+            axes = [(_slerp(y, y_n, f), f * tilt, f * tilt) for f in config.axis_tilts]
     else:
         # [ours] One virtual finger (a hook): the gripper squeezes along the direction it
         # pushed, across the object.
@@ -650,14 +678,14 @@ def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, confi
         warn.append(
             f"one virtual finger ({', '.join(plus)}): the closing axis is its force direction"
         )
-    axes = axes or [(y, 0.0)]
+    axes = axes or [(y, 0.0, 0.0)]
     down = np.array([0.0, 0.0, -1.0]) if table_plane is None else -np.asarray(table_plane.normal)
     if approach_W is None:
         approach_W = down
         warn.append("no palm normal given: the approach is from above")
-    frames, tilts, ys = [], [], []
+    frames, tilts, changes, ys = [], [], [], []
     T_O_W = invert_transform(T_W_O)
-    for y_k, tilt in axes:
+    for y_k, tilt, change in axes:
         a = np.asarray(approach_W, dtype=float)
         z = _unit(a - (a @ y_k) * y_k)
         if z is None:
@@ -671,9 +699,11 @@ def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, confi
                 z = z if z is not None else _unit(np.cross(y_k, [0.0, 1.0, 0.0]))
         frames.append(T_O_W[:3, :3] @ np.column_stack([np.cross(y_k, z), y_k, z]))
         tilts.append(tilt)
+        changes.append(change)
         ys.append([(c_plus - middle) @ y_k,
                    np.nan if c_minus is None else (c_minus - middle) @ y_k])  # fmt: skip
-    return _Frame(np.array(frames), np.array(tilts), apply_transform(T_O_W, middle[None])[0],
+    return _Frame(np.array(frames), np.array(tilts), np.array(changes),
+                  apply_transform(T_O_W, middle[None])[0],
                   np.array(ys), (tuple(plus), tuple(minus)), tuple(warn))  # fmt: skip
 
 
@@ -790,7 +820,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     # The least change first: 5 degrees of rotation weigh like 4 mm of back-off and like
     # 20 degrees of tilt toward the normals' axis [ours: that tilt is what a gripper's flat
     # pads want, not a departure from the person's grasp; it keeps the opposition].
-    cost = frame.tilts_deg[AX] / 20.0 + np.abs(np.degrees(TH)) / 5.0 + BO / 0.004
+    cost = frame.change_deg[AX] / 20.0 + np.abs(np.degrees(TH)) / 5.0 + BO / 0.004
     order = np.argsort(cost, kind="stable")
     AX, TH, BO = AX[order], TH[order], BO[order]
     R_all = frame.R_O_G0s[AX] @ _rot_y(TH)  # (C, 3, 3) R_O_G per candidate

@@ -73,9 +73,18 @@ def main() -> int:
                     " of the contacts' line to each contact normal, and where each normal"
                     " comes from (the pad's face or the object's)")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override a RobotConfig field (a float) for this run")  # fmt: skip
+                    help="override a RobotConfig field (a float, or a tuple as 1,0.5,0) for"
+                    " this run, for the measured and the true hand's grasps")  # fmt: skip
     args = ap.parse_args()
-    overrides = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    overrides = {
+        k: tuple(float(x) for x in v.split(",")) if "," in v else float(v)
+        for k, v in (item.split("=", 1) for item in args.set)
+    }
+    # the true hand's grasps (bench_robot.evaluate) are made with the same overrides
+    true_grasps = B.robot_grasps_from_hand
+    B.robot_grasps_from_hand = lambda *a, **k: true_grasps(
+        *a, **k, config=robot.RobotConfig(**overrides)
+    )
     cache = pathlib.Path(args.cache)
     if not cache.exists():
         cache.write_bytes(pickle.dumps(capture(pathlib.Path(args.work))))
