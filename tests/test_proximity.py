@@ -8,6 +8,8 @@ import pytest
 from grasptrace import hand
 from grasptrace.proximity import (
     GeometryInputError,
+    box_penetration_depths,
+    box_surface_distances,
     capsule_surface_distances,
     nearest_contacts,
     palm_surface_distances,
@@ -169,3 +171,27 @@ def test_segment_kernel_is_bit_identical_to_the_plain_formula():
     sq2, _ = _segment_sq(p[0], p[1], p[2], a[0, :4, None], a[1, :4, None], a[2, :4, None],
                          d[0, :4, None], d[1, :4, None], d[2, :4, None], inv[:4, None])  # fmt: skip
     assert sq2.shape == (4, 5000)
+
+
+def test_box_penetration_depths_are_the_deepest_inside_distance():
+    """The depth-only twin of box_surface_distances: max(0, -min distance) per box, for
+    rotated boxes and, with R None, for boxes along the frame's axes; 0 with nothing inside."""
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-0.05, 0.05, size=(4, 1, 300, 3))  # a batch of point sets
+    R = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(4 * 3)])
+    R = R.reshape(4, 3, 3, 3)
+    c = rng.uniform(-0.02, 0.02, size=(4, 3, 3))
+    h = rng.uniform(0.005, 0.03, size=(4, 3, 3))
+    d = box_surface_distances(pts, R, c, h)  # (4, 3, 300)
+    np.testing.assert_allclose(box_penetration_depths(pts, R, c, h),
+                               np.maximum(-d.min(axis=-1), 0.0), rtol=0, atol=1e-15)  # fmt: skip
+    eye = np.broadcast_to(np.eye(3), R.shape)
+    d0 = box_surface_distances(pts, eye, c, h)
+    np.testing.assert_allclose(box_penetration_depths(pts, None, c, h),
+                               np.maximum(-d0.min(axis=-1), 0.0), rtol=0, atol=1e-15)  # fmt: skip
+    # a point 2 mm inside the +x face of a 10-mm box, another outside: depth 2 mm
+    q = np.array([[0.003, 0.0, 0.0], [0.02, 0.0, 0.0]])
+    assert box_penetration_depths(q, None, np.zeros(3), np.full(3, 0.005)) == pytest.approx(0.002)
+    assert box_penetration_depths(q[1:], None, np.zeros(3), np.full(3, 0.005)) == 0.0
+    with pytest.raises(GeometryInputError):
+        box_penetration_depths(np.full((2, 3), np.nan), None, np.zeros(3), np.ones(3))

@@ -31,6 +31,7 @@ __all__ = [
     "point_segment_closest",
     "point_triangle_closest",
     "box_surface_distances",
+    "box_penetration_depths",
 ]
 
 
@@ -403,29 +404,58 @@ def box_surface_distances(
     In the box's frame, with q = |p| - h per axis, the distance is |max(q, 0)| outside and
     max(q) inside: exact for every point (faces, edges and corners alike).
     """
+    q = _box_excess(points, R_X_B, centre_X, half_extents)
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    inside = np.minimum(np.max(q, axis=-1), 0.0)
+    return outside + inside
+
+
+def box_penetration_depths(
+    points: np.ndarray, R_X_B: np.ndarray | None, centre_X: np.ndarray, half_extents: np.ndarray
+) -> np.ndarray:
+    """Depth of the deepest point inside each box: ``max(0, -min(box_surface_distances))``
+    over the points, without the outside distances (the same box frame and formula).
+
+    Parameters
+    ----------
+    points, centre_X, half_extents
+        As for :func:`box_surface_distances`.
+    R_X_B : (..., 3, 3) float or None
+        As there; None for boxes whose axes are X's (no rotation is applied).
+
+    Returns
+    -------
+    depth : (...) float
+        Metres, >= 0 (0 when no point is inside the box).
+    """
+    q = _box_excess(points, R_X_B, centre_X, half_extents)
+    return np.maximum(-np.max(q, axis=-1).min(axis=-1), 0.0)
+
+
+def _box_excess(points, R_X_B, centre_X, half_extents) -> np.ndarray:
+    """Validated q = |p| - h per axis of every point in every box's frame: (..., m, 3)."""
     p = np.asarray(points, dtype=float)
     if p.ndim < 2 or p.shape[-1] != 3:
         raise GeometryInputError(f"points must have shape (..., m, 3), found {p.shape}")
     if not np.all(np.isfinite(p)):
         raise GeometryInputError("points must be finite")
-    R = np.asarray(R_X_B, dtype=float)
+    R = None if R_X_B is None else np.asarray(R_X_B, dtype=float)
     c = np.asarray(centre_X, dtype=float)
     h = np.asarray(half_extents, dtype=float)
-    if R.shape[-2:] != (3, 3) or c.shape[-1:] != (3,) or h.shape[-1:] != (3,):
+    if (R is not None and R.shape[-2:] != (3, 3)) or c.shape[-1:] != (3,) or h.shape[-1:] != (3,):
         raise GeometryInputError(
             f"boxes need R (..., 3, 3), centre (..., 3), half extents (..., 3); found"
-            f" {R.shape}, {c.shape}, {h.shape}"
+            f" {None if R is None else R.shape}, {c.shape}, {h.shape}"
         )
-    if not (np.isfinite(R).all() and np.isfinite(c).all() and np.isfinite(h).all()):
+    if not ((R is None or np.isfinite(R).all()) and np.isfinite(c).all()
+            and np.isfinite(h).all()):  # fmt: skip
         raise GeometryInputError("box geometry must be finite")
     if np.any(h < 0):
         raise GeometryInputError(f"box half extents must be >= 0, found {h.min()}")
     # Coordinates of every point in every box's frame: (..., m, 3).
-    local = np.einsum("...ji,...mj->...mi", R, p - c[..., None, :])
-    q = np.abs(local) - h[..., None, :]
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
-    inside = np.minimum(np.max(q, axis=-1), 0.0)
-    return outside + inside
+    d = p - c[..., None, :]
+    local = d if R is None else np.einsum("...ji,...mj->...mi", R, d)
+    return np.abs(local) - h[..., None, :]
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ origin shifts along y to their middle (the "shift along the closing axis" of §8
 adjustment searches small rotations about the closing axis and small back-offs along the
 approach (a pad grips with its tip part when the palm would hit the object or a pad the table)
 for the least change that passes the checks: no object point more than 1 mm inside a pad or
-the palm (exact point-to-box distances, :func:`grasptrace.proximity.box_surface_distances`),
+the palm (exact point-to-box depths, :func:`grasptrace.proximity.box_penetration_depths`),
 every box above the table plane, every pad face within 3 mm of the object.
 
 Quality (§8): friction 0.5; the antipodal test for two contacts; the Ferrari–Canny ε of the
@@ -46,7 +46,7 @@ from scipy.spatial import ConvexHull, QhullError
 from grasptrace.contacts import ContactWeb, digit_of
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.fingers import VirtualFingers
-from grasptrace.proximity import box_surface_distances
+from grasptrace.proximity import box_penetration_depths, box_surface_distances
 from grasptrace.surface import OrientedPoints
 from grasptrace.transforms import apply_transform, invert_transform
 
@@ -937,7 +937,10 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     trials_left = config.max_quality_trials
     for c_lo in range(0, cand.size, config.chunk):
         cs = cand[c_lo : c_lo + config.chunk]
-        lg = (P[None] - origin_all[cs][:, None, :]) @ R_all[cs]  # (f, m, 3) in shifted G
+        # (f, m, 3) in each shifted G: one (m, 3) @ (3, 3f) product, then the origins' offsets
+        Rc = R_all[cs]
+        lg = (P @ Rc.transpose(1, 0, 2).reshape(3, -1)).reshape(P.shape[0], cs.size, 3)
+        lg = lg.transpose(1, 0, 2) - np.einsum("cj,cji->ci", origin_all[cs], Rc)[:, None, :]
         cg = centres_G[slot[cs]]  # (f, k+1, 3)
         # Only points inside the box around all grown boxes can penetrate one of them.
         lo_b = (cg - half_grown[None]).min(axis=1)
@@ -945,9 +948,9 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         near_b = np.all((lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :]), axis=-1).any(0)
         pen = np.zeros(cs.size)
         if near_b.any():
-            d = box_surface_distances(lg[:, None, near_b, :], np.eye(3), cg,
-                                      np.broadcast_to(half_grown, cg.shape))  # fmt: skip
-            pen = np.maximum(-d.min(axis=(1, 2)), 0.0)
+            depth = box_penetration_depths(lg[:, None, near_b, :], None, cg,
+                                           np.broadcast_to(half_grown, cg.shape))  # fmt: skip
+            pen = depth.max(axis=1)
         ok = pen <= config.max_penetration
         stats["checked"] += cs.size
         stats["ok_pen"] += int(ok.sum())
