@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from grasptrace.errors import ConfigError
 from grasptrace.grasp import GraspConfig, grasp_at_frame, hold_hands, recognize_grasp
 from grasptrace.io import load_recording
 from grasptrace.localization import world_points
@@ -80,30 +79,3 @@ def test_the_hold_hands_are_the_hold_s_fingers_at_the_grasp_pose(at_grasp):
     est = dataclasses.replace(SearchConfig(), reorient="estimate")
     g = grasp_at_frame(track, k, obj_W, end=end, touched=True, config=cfg, search=est)
     assert g.id == truth["grasp"] == "volar.cylindrical.type2"
-
-
-def test_a_hook_holds_only_what_it_pulls_up():
-    """_hook_lifts: a hook's digits must push the object at least hook_min_lift_deg above
-    the horizontal; every other label, or no table normal, passes; 90 degrees disables."""
-    from grasptrace.fingers import VirtualFinger, VirtualFingers
-    from grasptrace.grasp import _hook_lifts
-
-    def vf(*dirs):
-        d = np.array(dirs, dtype=float)
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        units = ("index", "middle", "ring")[: len(d)]
-        return VirtualFingers((VirtualFinger(units, 1.0, d.mean(axis=0)),), 1.0, True, units, d)
-
-    up, cfg, hook = np.array([0.0, 0.0, 1.0]), GraspConfig(), "nonvolar.composite.hook"
-    under_a_handle = vf([0.1, 0.0, 1.0], [-0.1, 0.0, 1.0])
-    on_a_side = vf([1.0, 0.0, 0.2], [1.0, 0.1, 0.1])  # about 9 degrees up
-    pinched = vf([1.0, 0.0, 0.0], [-1.0, 0.0, 0.0])  # the digits push against each other
-    assert _hook_lifts(hook, under_a_handle, up, cfg)
-    assert not _hook_lifts(hook, on_a_side, up, cfg)
-    assert not _hook_lifts(hook, pinched, up, cfg)
-    assert _hook_lifts(hook, on_a_side, up, GraspConfig(hook_min_lift_deg=5.0))
-    assert _hook_lifts(hook, on_a_side, up, GraspConfig(hook_min_lift_deg=90.0))
-    assert _hook_lifts(hook, on_a_side, None, cfg)
-    assert _hook_lifts("nonvolar.composite.lateral_pinch", on_a_side, up, cfg)
-    with pytest.raises(ConfigError, match="hook_min_lift_deg"):
-        GraspConfig(hook_min_lift_deg=float("nan"))

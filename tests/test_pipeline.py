@@ -72,27 +72,6 @@ def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_rad
         GraspConfig(retry_unknown_radius=-0.01)
 
 
-def test_a_sideways_hook_of_a_carried_key_is_searched_again_and_is_a_lateral_pinch(tmp_path):
-    # The tracker error put the thumb 1-2 cm off a key pinched against the index's side; the
-    # search then leaves the index and the middle finger on the key's faces, a "hook" that
-    # pushes sideways. A hook carries only what it pulls up, so the search is repeated at
-    # retry_unknown_radius and the thumb is found (seed 2800050 of issue 16's tuning suite).
-    from grasptrace.config import Config
-
-    out = tmp_path / "key"
-    simulate("grasp-nonvolar.composite.lateral_pinch", out, seed=2800050, bias_deg=(3, 12),
-             label_margin_m=0.003, bias_model="penetrating")  # fmt: skip
-    rec = load_recording(out)
-    base = Config()
-    off = dataclasses.replace(base, grasp=dataclasses.replace(base.grasp, hook_min_lift_deg=90))
-    (st,) = analyze(rec, off).subtasks
-    assert st.grasp_id == "nonvolar.composite.hook"
-    (st,) = analyze(rec).subtasks
-    truth = json.loads((out / "truth.json").read_text())["subtasks"][0]
-    assert st.grasp_id == truth["grasp"] == "nonvolar.composite.lateral_pinch"
-    assert any("cannot hold it" in w for w in st.grasp.warnings)
-
-
 def _orientation_error_deg(path, an) -> float:
     """The corrected hand's orientation error against the truth at the grasp frame."""
     ref = np.loadtxt(path / "truth" / "hand.csv", delimiter=",", skiprows=1, ndmin=2)

@@ -60,14 +60,6 @@ class GraspConfig:
         [ours: analysis.md's 2 cm. The default 1 cm radius (see ``SearchConfig.cost_radius``)
         leaves out a digit that the tracker error put 1-2 cm off, which then stays off and
         leaves the grasp unnamed].
-    hook_min_lift_deg : float
-        A hook (no thumb, no palm) can only have carried an object it pulled up: when the
-        object moved with the hand and the hook's fingers push it less than this above the
-        horizontal (the table's normal giving "up"), the search is repeated with
-        ``retry_unknown_radius`` like an unnamed grasp, and its label is kept if it names a
-        grasp that can hold [ours: fingers pressing on the side of a carried key cannot hold
-        it without an opposing thumb, which the tracker error put beyond the cost radius;
-        the toolbox's hook pulls its handle 60-90 degrees up]. 90 or more disables.
     hold_frames : int
         With ``SearchConfig.reorient = "estimate"``: finger configurations taken evenly inside
         the hold (between grasp and release, each averaged like the grasp frame) that the one
@@ -82,18 +74,12 @@ class GraspConfig:
     near_object_distance: float = 0.05
     average_s: float = 0.1
     retry_unknown_radius: float = 0.02
-    hook_min_lift_deg: float = 30.0
     hold_frames: int = 0
 
     def __post_init__(self) -> None:
         v = self.retry_unknown_radius
         if not (math.isfinite(v) and v >= 0):
             raise ConfigError(f"GraspConfig.retry_unknown_radius: expected >= 0 m, found {v!r}")
-        if not math.isfinite(self.hook_min_lift_deg):
-            raise ConfigError(
-                f"GraspConfig.hook_min_lift_deg: expected a finite angle in degrees, found"
-                f" {self.hook_min_lift_deg!r}"
-            )
         if int(self.hold_frames) != self.hold_frames or self.hold_frames < 0:
             raise ConfigError(
                 f"GraspConfig.hold_frames: expected an integer >= 0, found {self.hold_frames!r}"
@@ -171,7 +157,6 @@ def recognize_grasp(
     taxonomy: TaxonomyConfig | None = None,
     hold: HandSegments | None = None,
     after: AfterEvidence | None = None,
-    up_W: np.ndarray | None = None,
 ) -> GraspRecognition:
     """Re-orient the measured hand, then its contact web, virtual fingers and grasp label.
 
@@ -194,9 +179,6 @@ def recognize_grasp(
         More frames of the hold for the estimate (:func:`hold_hands`).
     after : grasptrace.correction.AfterEvidence, optional
         The pose after the task for the estimate (:func:`after_evidence`).
-    up_W : (3,) float, optional
-        The table's unit normal: a hook of a moved object that does not pull it up is
-        searched again like an ``unknown`` (``config.hook_min_lift_deg``); without it, not.
 
     Returns
     -------
@@ -210,46 +192,22 @@ def recognize_grasp(
     )
     warnings = [] if reo is None else list(reo.warnings)
     retry = config.retry_unknown_radius
-    cannot_hold = label.id == "unknown" or not _hook_lifts(label.id, vf, up_W, config)
-    if cannot_hold and touched and reo is not None and retry > search.cost_radius:
+    if label.id == "unknown" and touched and reo is not None and retry > search.cost_radius:
         # [ours] The object moved with the hand, so it was held: a digit the tracker error put
         # beyond the cost radius may have been left off. Search again with the wider radius.
         wide = dataclasses.replace(search, cost_radius=retry)
         again = _chain(
             segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, hold, after
         )
-        if again[-1].id not in ("unknown", "none") and _hook_lifts(
-            again[-1].id, again[-2], up_W, config
-        ):
-            why = (
-                "the contacts fit no grasp rule"
-                if label.id == "unknown"
-                else f"a hook pushing it less than {config.hook_min_lift_deg:g}° up cannot hold it"
-            )
+        if again[-1].id not in ("unknown", "none"):
             warnings.append(
-                f"{subject}: {why} though {object_name!r} moved with the hand; with the"
-                f" search's cost radius at {retry * 100:.0f} cm the contacts make"
+                f"{subject}: the contacts fit no grasp rule though {object_name!r} moved with"
+                f" the hand; with the search's cost radius at {retry * 100:.0f} cm they make"
                 f" {again[-1].id!r}, which is kept"
             )
             warnings += list(again[0].warnings)
             reo, T_corr, seg_c, web, vf, label = again
     return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
-
-
-def _hook_lifts(label_id: str, vf: VirtualFingers, up_W, config: GraspConfig) -> bool:
-    """False for a hook whose digits push the object less than ``hook_min_lift_deg`` above
-    the horizontal (their unit force directions summed); True for every other grasp and
-    without ``up_W``."""
-    if label_id != "nonvolar.composite.hook" or up_W is None or config.hook_min_lift_deg >= 90:
-        return True
-    d = np.sum(vf.unit_directions, axis=0) if len(vf.units) else np.zeros(3)
-    n = float(np.linalg.norm(d))
-    up = np.asarray(up_W, dtype=float)
-    if n < 1e-9:
-        return False  # the digits push against each other: no lift
-    return float(d @ up) / (n * float(np.linalg.norm(up))) >= math.sin(
-        math.radians(config.hook_min_lift_deg)
-    )
 
 
 def _average_half_window(track: HandTrack, config: GraspConfig) -> int:
@@ -314,7 +272,6 @@ def grasp_at_frame(
     fingers: FingersConfig | None = None,
     taxonomy: TaxonomyConfig | None = None,
     after: AfterEvidence | None = None,
-    up_W: np.ndarray | None = None,
 ) -> GraspRecognition:
     """Pass 2 at a subtask's grasp frame: the still hand averaged there, then the chain.
 
@@ -327,7 +284,7 @@ def grasp_at_frame(
         The object's oriented points posed in the world before the task.
     end : int, optional
         The release frame, for the estimate's hold frames (:func:`hold_hands`).
-    touched, subject, object_name, config, search, fingers, taxonomy, after, up_W
+    touched, subject, object_name, config, search, fingers, taxonomy, after
         As for :func:`recognize_grasp`.
 
     Returns
@@ -353,7 +310,7 @@ def grasp_at_frame(
     return recognize_grasp(
         seg_k, pivot, object_W, touched=touched, subject=subject, object_name=object_name,
         config=config, search=search, fingers=fingers, taxonomy=taxonomy, hold=hold,
-        after=after, up_W=up_W,
+        after=after,
     )  # fmt: skip
 
 

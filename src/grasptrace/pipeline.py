@@ -61,11 +61,6 @@ def _moved(st, track: HandTrack, g, T_W_O_before: np.ndarray, window: int, order
     return dataclasses.replace(motion, frames=motion.frames + k)
 
 
-def _up(scene) -> np.ndarray | None:
-    """The table's normal (the world's up for Pass 2), None without a table plane."""
-    return None if scene.plane is None else np.asarray(scene.plane.normal, dtype=float)
-
-
 def _robot(st, track: HandTrack, g, loc, scene, config: Config) -> tuple:
     """The grasp for a robot (analysis.md §8), from the virtual fingers; () without a web."""
     if g is None or g.web is None:
@@ -121,7 +116,7 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
         track, st.grasp_frame_index, world_points(model, loc.T_W_O), end=st.release_index,
         touched=loc.touched, subject=f"subtask {st.index}", object_name=loc.name,
         config=config.grasp, search=config.search, fingers=config.fingers,
-        taxonomy=config.taxonomy, after=evidence, up_W=_up(scene),
+        taxonomy=config.taxonomy, after=evidence,
     )  # fmt: skip
     lap("grasp")
     robot = _robot(st, track, g, loc, scene, config)
@@ -196,7 +191,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 track, st.grasp_frame_index, world_points(scene.models[loc.name], loc.T_W_O),
                 end=st.release_index, touched=loc.touched, subject=f"subtask {st.index}",
                 object_name=loc.name, config=config.grasp, search=config.search,
-                fingers=config.fingers, taxonomy=config.taxonomy, up_W=_up(scene),
+                fingers=config.fingers, taxonomy=config.taxonomy,
             )  # fmt: skip
             sw += g.warnings
         lap("grasp")
