@@ -109,6 +109,9 @@ def pipeline_pass2(folder):
     for current in paths:
         pipeline.analyze(load_recording(current), cfg)
     pipeline.grasp_at_frame = inner
+    slow = sorted(per.items(), key=lambda kv: -kv[1])[:5]
+    print("slowest: " + ", ".join(f"{k[0].name} {k[1]} {1000 * v:.0f} ms ({looks[k]} look(s))"
+                                  for k, v in slow))  # fmt: skip
     for n in (1, 2):
         cs = np.array([v for key, v in per.items() if looks[key] == n]) * 1000
         if cs.size:
