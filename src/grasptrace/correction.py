@@ -286,15 +286,21 @@ def _bone_distances(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """(m, k) distances from points P (m, 3) to the segments [A_j, B_j] (k, 3), by matrix
     products (the expansion of |p - a - t d|², exact up to rounding of ~1e-9 m here)."""
     D = B - A
-    pd = P @ D.T
-    pa = P @ A.T
-    ad = np.einsum("ki,ki->k", A, D)
+    u = P @ D.T - np.einsum("ki,ki->k", A, D)  # (p - a) . d
     dd = np.einsum("ki,ki->k", D, D)
-    aa = np.einsum("ki,ki->k", A, A)
-    pp = np.einsum("mi,mi->m", P, P)[:, None]
-    t = np.clip((pd - ad) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-    sq = pp - 2.0 * (pa + t * pd) + aa + 2.0 * t * ad + t * t * dd
-    return np.sqrt(np.maximum(sq, 0.0))
+    t = u / np.where(dd > 0, dd, 1.0)
+    np.clip(t, 0.0, 1.0, out=t)
+    # |p - a - t d|² = |p - a|² - t (2u - t dd), built in place (the hot loop of the estimate)
+    sq = P @ A.T
+    sq *= -2.0
+    sq += np.einsum("mi,mi->m", P, P)[:, None]
+    sq += np.einsum("ki,ki->k", A, A)
+    w = t * dd
+    np.subtract(2.0 * u, w, out=w)
+    w *= t
+    sq -= w
+    np.maximum(sq, 0.0, out=sq)
+    return np.sqrt(sq, out=sq)
 
 
 def _palm_distances(P: np.ndarray, C: np.ndarray, half_thickness: float) -> np.ndarray:
