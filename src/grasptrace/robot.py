@@ -818,8 +818,9 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     AX, TH, BO = (a.ravel() for a in np.meshgrid(np.arange(len(frame.tilts_deg)), th, bo,
                                                  indexing="ij"))  # fmt: skip
     # The least change first: 5 degrees of rotation weigh like 4 mm of back-off and like
-    # 20 degrees of tilt toward the normals' axis [ours: that tilt is what a gripper's flat
-    # pads want, not a departure from the person's grasp; it keeps the opposition].
+    # 20 degrees of tilt away from the mapped axis (toward the normals' axis, or back toward
+    # the contacts' line when the normals were mapped) [ours: that tilt is what a gripper's
+    # flat pads want, not a departure from the person's grasp; it keeps the opposition].
     cost = frame.change_deg[AX] / 20.0 + np.abs(np.degrees(TH)) / 5.0 + BO / 0.004
     order = np.argsort(cost, kind="stable")
     AX, TH, BO = AX[order], TH[order], BO[order]
