@@ -422,3 +422,20 @@ def test_penetrating_error_held_in_the_tracker_s_or_the_hand_s_frame(tmp_path, m
     held, turning = (err_W, err_H) if model == "penetrating" else (err_H, err_W)
     assert spread(held) < 0.4  # the glove-to-tracker interpolation and 0 noise
     assert spread(turning) > 1.0
+
+
+@pytest.mark.parametrize("leaf", ["nonvolar.fingertip.prismatic.3", "volar.cylindrical.type2"])
+def test_the_simulated_people_lift_only_what_their_contacts_can_bear(leaf):
+    """A synthesized grasp of a lifted object can hold it (friction HOLD_FRICTION); turning the
+    same contacts' normals all one way (a push from one side) is refused."""
+    from grasptrace.friction import bears_weight
+
+    rng = np.random.default_rng(5)
+    scene, name = _leaf_scene(leaf, rng)
+    grasp = G.synthesize_grasp(leaf, scene, name, HandModel(), rng)
+    g = grasp.geometry
+    assert bears_weight(g.normal[g.touching], (0, 0, 1), friction=G.HOLD_FRICTION)
+    one_side = dataclasses.replace(g, normal=np.tile([1.0, 0.0, 0.0], (16, 1)))
+    assert any("cannot bear the object's weight" in p for p in G.leaf_problems(leaf, one_side))
+    # the push (leaf unknown) slides its box on the table: not asked
+    assert not any("weight" in p for p in G.leaf_problems("unknown", one_side))

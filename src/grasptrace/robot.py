@@ -46,6 +46,7 @@ from scipy.spatial import ConvexHull, QhullError
 from grasptrace.contacts import ContactWeb, digit_of
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.fingers import VirtualFingers
+from grasptrace.friction import cone_edges
 from grasptrace.proximity import box_penetration_depths, box_surface_distances
 from grasptrace.surface import OrientedPoints
 from grasptrace.transforms import apply_transform, invert_transform
@@ -292,15 +293,7 @@ def contact_wrenches(points, normals, centre, radius: float, *, friction: float,
         Force (unit normal component) and torque / radius of each cone edge.
     """
     p = np.asarray(points, dtype=float).reshape(-1, 3)
-    n = np.asarray(normals, dtype=float).reshape(-1, 3)
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    t1 = np.cross(n, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(n, t1)
-    a = 2 * np.pi * np.arange(edges) / edges
-    f = (-n[:, None, :] + friction * (np.cos(a)[None, :, None] * t1[:, None, :]
-                                      + np.sin(a)[None, :, None] * t2[:, None, :]))  # fmt: skip
+    f = cone_edges(normals, friction=friction, edges=edges)
     tau = np.cross(p[:, None, :] - np.asarray(centre, dtype=float), f) / radius
     return np.concatenate([f, tau], axis=-1).reshape(-1, 6)
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from grasptrace.friction import bears_weight
 from grasptrace.hand import (
     GLOVE18_COLUMNS,
     SEGMENT_NAMES,
@@ -72,6 +73,10 @@ LEAVES: tuple[str, ...] = (
 )
 CONTACT_TOLERANCE = 0.01  # m, hand-model.md "touches"
 EIGEN_AXIS_FRACTION = 0.06  # analysis.md §4: cylindrical when lambda_min < 6 % of the trace
+# A person lifts an object only with contacts that can bear its weight: some non-negative sum
+# of forces in the touching segments' friction cones points up. Skin's friction on common
+# objects is 0.5-1; the simulator asks for it at 0.5, so its people never rely on more.
+HOLD_FRICTION = 0.5
 
 COL = {name: i for i, name in enumerate(GLOVE18_COLUMNS)}
 DIGIT_SEGMENTS = {
@@ -331,6 +336,9 @@ def leaf_problems(leaf: str, g: GraspGeometry, *, max_penetration: float = 0.001
         return out
     if not t.any():
         return out + ["nothing touches"]
+    # every leaf but the push (which slides its box on the table) lifts its object
+    if leaf != "unknown" and not bears_weight(g.normal[t], (0, 0, 1), friction=HOLD_FRICTION):
+        out.append(f"the contacts cannot bear the object's weight at friction {HOLD_FRICTION:g}")
     if leaf.startswith("volar."):
         if not palm:
             out.append("palm does not touch")
