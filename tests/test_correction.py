@@ -12,12 +12,14 @@ from grasptrace.correction import (
     AfterEvidence,
     CorrectionConfig,
     _bone_distances,
+    _Evidence,
+    _Geometry,
     _palm_distances,
     estimate_correction,
     rotation_grid,
 )
 from grasptrace.errors import ConfigError, GrasptraceError
-from grasptrace.hand import HandModel, segments_from_glove
+from grasptrace.hand import SEGMENT_WEIGHTS, HandModel, segments_from_glove
 from grasptrace.proximity import (
     capsule_surface_distances,
     palm_surface_distances,
@@ -352,3 +354,41 @@ def test_after_evidence_validation():
     with pytest.raises(ConfigError):
         CorrectionConfig(after_scale=0.0)
     assert not ev.points_O.flags.writeable
+
+
+def test_accept_constrains_the_estimate_to_the_accepted_rotations():
+    # A hand 1 mm above a table: the unconstrained estimate stays near the identity. Refusing
+    # every rotation under 4 deg gives the least-energy rotation of at least 4 deg: on the
+    # coarse grid's and the finer grids' accepted points, and about an axis that keeps the
+    # hand out of the table (a rotation about the table's normal slides it on the table).
+    seg, pivot, table, n, _ = hand_on_plane(gap=0.001)
+    free = estimate_correction(seg, pivot, table)
+    asked = []
+
+    def accept(W, D):
+        assert D.shape == (len(W), 16)
+        asked.append(len(W))
+        return np.degrees(np.linalg.norm(W, axis=1)) >= 4.0 - 1e-9
+
+    res = estimate_correction(seg, pivot, table, accept=accept)
+    assert free.angle_deg < 1.0
+    assert 4.0 - 1e-9 <= res.angle_deg < 5.0
+    assert res.cost_after >= free.cost_after
+    assert not res.warnings
+    assert 0 < sum(asked) <= 64 + 3 * 2 * 64  # the coarse stage, then 3 seeds x 2 finer grids
+    # brute force: the least energy over a 0.4-deg grid of the accepted rotations up to 6 deg
+    evidence = _Evidence(
+        [_Geometry(seg, pivot, table)], np.asarray(SEGMENT_WEIGHTS), CorrectionConfig()
+    )
+    W = rotation_grid(0.4, 6.0)
+    E, _ = evidence.energy(W[np.degrees(np.linalg.norm(W, axis=1)) >= 4.0 - 1e-9])
+    assert E.min() - 1e-9 <= res.cost_after <= E.min() + 0.1  # coarse to fine, not exact
+    assert res.cost_after - free.cost_after < 1.0  # about the prior's price of 4 deg (0.64)
+
+
+def test_accept_that_takes_nothing_keeps_the_unconstrained_estimate():
+    seg, pivot, table, _, _ = hand_on_plane(gap=0.001)
+    free = estimate_correction(seg, pivot, table)
+    res = estimate_correction(seg, pivot, table, accept=lambda W, D: np.zeros(len(W), bool))
+    np.testing.assert_allclose(res.R, free.R)
+    assert any("none of the 64 corrections" in w for w in res.warnings)

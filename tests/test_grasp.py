@@ -8,7 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from grasptrace.grasp import GraspConfig, grasp_at_frame, hold_hands, recognize_grasp
+from grasptrace.errors import ConfigError
+from grasptrace.grasp import (
+    GraspConfig,
+    grasp_at_frame,
+    hold_hands,
+    lifted_between,
+    recognize_grasp,
+)
 from grasptrace.io import load_recording
 from grasptrace.localization import world_points
 from grasptrace.search import SearchConfig
@@ -79,3 +86,70 @@ def test_the_hold_hands_are_the_hold_s_fingers_at_the_grasp_pose(at_grasp):
     est = dataclasses.replace(SearchConfig(), reorient="estimate")
     g = grasp_at_frame(track, k, obj_W, end=end, touched=True, config=cfg, search=est)
     assert g.id == truth["grasp"] == "volar.cylindrical.type2"
+
+
+def test_a_lifted_object_is_held_by_contacts_that_can_bear_it():
+    """A two-finger pinch of a block (the simulator's, which can bear the block) measured
+    with a 9-degree tracker error that pushes the thumb 7 mm into the block and takes the
+    index 25 mm off it. The estimate alone removes the penetration and leaves the thumb
+    alone on the block ('unknown'); told that the block was lifted, it takes the
+    least-energy correction whose contacts name a grasp and bear the block's weight: the
+    pinch, and a hand nearer its true orientation."""
+    from scipy.spatial.transform import Rotation
+
+    from grasptrace.friction import bears_weight
+    from grasptrace.hand import HandModel, segments_from_glove
+    from grasptrace.proximity import segment_surface_distances
+    from grasptrace.simulate import grasps as G
+    from grasptrace.simulate import scenes as S
+    from grasptrace.transforms import rot_z
+
+    leaf, model = "nonvolar.fingertip.prismatic.2", HandModel()
+    T_W_block = make_transform(rot_z(np.pi / 2), [0.0, 0.15, 0.0])
+    scene = S.Scene((S.PlacedObject(S.box_shape("block", (0.04, 0.05, 0.05)), T_W_block),))
+    g = G.synthesize_grasp(leaf, scene, "block", model, np.random.default_rng(2))
+    assert bears_weight(g.geometry.normal[g.geometry.touching], (0, 0, 1), friction=0.5)
+    _, seg = segments_from_glove(g.glove[None], g.T_W_H[None], model)
+    obj = oriented_points_from_mesh(scene.get("block").mesh_W())
+    pivot = g.T_W_H[:3, 3] + g.T_W_H[:3, 2] * 0.03  # the sensor on the back of the hand
+    err = np.radians(9.0) * np.array([7.9, 3.7, -2.2]) / np.linalg.norm([7.9, 3.7, -2.2])
+    R = Rotation.from_rotvec(err).as_matrix()
+    meas = seg.transformed(make_transform(R, pivot - R @ pivot))
+    d = segment_surface_distances(meas, obj.points)[0].min(axis=1)
+    assert d[3] < -0.006 and d[6] > 0.02  # thumb_dist inside, index_dist far
+    est = dataclasses.replace(SearchConfig(), reorient="estimate")
+    up = np.array([0.0, 0.0, 1.0])
+    alone = recognize_grasp(meas, pivot, obj, touched=True, search=est)
+    held = recognize_grasp(meas, pivot, obj, touched=True, search=est, lifted_up_W=up)
+    assert alone.id == "unknown"
+    assert held.id == leaf
+    assert any("was lifted" in w for w in held.warnings)
+    assert bears_weight([c.normal for c in held.web.contacts], up, friction=1.0)
+
+    def residual(rec):  # the corrected hand's angle from the true one, degrees
+        return np.degrees((Rotation.from_matrix(rec.T_W_correction[:3, :3])
+                           * Rotation.from_rotvec(err)).magnitude())  # fmt: skip
+
+    assert residual(held) < 3.0 < 9.0 < residual(alone)  # 1.7 vs 11.5 degrees
+    # not lifted (slid or turned on the table), or the paper's search: no such constraint
+    paper = recognize_grasp(meas, pivot, obj, touched=True, lifted_up_W=up)
+    assert not any("was lifted" in w for w in paper.warnings)
+
+
+def test_the_carried_cylinder_was_lifted(at_grasp):
+    # the simulated person carries the cylinder over the table (6-10 cm up): the sensor rises
+    track, k, _, truth = at_grasp
+    end = int(np.argmin(np.abs(track.t - truth["release_time"])))
+    rise = float(np.max(track.pivot_W[k : end + 1, 2] - track.pivot_W[k, 2]))
+    assert rise > 0.05
+    up = np.array([0.0, 0.0, 1.0])
+    assert lifted_between(track, k, end, up)
+    assert lifted_between(track, k, end, 2 * up)  # any length
+    assert not lifted_between(track, k, end, -up)  # it was not pushed down by that much
+    assert not lifted_between(track, k, None, up)  # no release: not asked
+    assert not lifted_between(track, k, end, up, config=GraspConfig(lift_min=rise + 0.01))
+    assert not lifted_between(track, k, end, up, config=GraspConfig(lift_min=0.0))  # off
+    with pytest.raises(ConfigError, match="lift_min"):
+        GraspConfig(lift_min=float("nan"))
+    with pytest.raises(ConfigError, match="hold_friction"):
+        GraspConfig(hold_friction=-0.5)

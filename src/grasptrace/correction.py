@@ -431,9 +431,10 @@ class _Evidence:
         rms = self.after.rms(W, self.geos[0].pivot)
         return self.config.after_weight * np.log1p((rms / self.config.after_scale) ** 2)
 
-    def energy(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(k,) energy at the rotation vectors W (k, 3); (k, 16) distances of the grasp frame."""
-        clip = self.config.contact_radius
+    def energy(self, W: np.ndarray, reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(k,) energy at the rotation vectors W (k, 3); (k, 16) distances of the grasp frame,
+        exact up to the contact radius or ``reach`` (m), whichever is larger."""
+        clip = max(self.config.contact_radius, reach)
         E = np.zeros(len(W))
         D0 = None
         for geo in self.geos:  # the grasp frame and a few frames of the hold
@@ -441,6 +442,21 @@ class _Evidence:
             D0 = D if D0 is None else D0
             E = E + _frame_energy(D, self.w, self.config)
         return _prior(W, self.config) + E / len(self.geos) + self.after_term(W), D0
+
+
+def _first_accepted(W: np.ndarray, D: np.ndarray, order: np.ndarray, accept, limit: int):
+    """Position in ``order`` of the first rotation ``accept`` takes, asking about at most
+    ``limit`` of them in batches (cheapest first); None when it takes none."""
+    n = min(len(order), int(limit))
+    start, batch = 0, 4
+    while start < n:
+        idx = order[start : min(n, start + batch)]
+        ok = np.asarray(accept(W[idx], D[idx]), dtype=bool)
+        if ok.any():
+            return start + int(np.argmax(ok))
+        start += len(idx)
+        batch *= 2
+    return None
 
 
 def estimate_correction(
@@ -453,6 +469,9 @@ def estimate_correction(
     touched: bool = True,
     hold=None,
     after: AfterEvidence | None = None,
+    accept=None,
+    accept_reach: float = 0.0,
+    max_accept_tests: int = 64,
 ):
     """Estimate the tracker's orientation error at a grasp (see the module docstring).
 
@@ -480,6 +499,18 @@ def estimate_correction(
     after : AfterEvidence, optional
         The object's pose after the task (3DTM) and where the measured hand put it: the
         correction must also carry the object to where it was found (module docstring).
+    accept : callable, optional
+        ``accept(W, D) -> (k,) bool`` for rotation vectors W (k, 3) about the pivot (rad) and
+        the grasp frame's segment distances there, D (k, 16), m, exact up to
+        ``accept_reach``: the estimate is then the least energy among the rotations it
+        accepts (tried in order of energy, at most ``max_accept_tests`` per stage), e.g.
+        those whose contacts can hold a lifted object
+        (:func:`grasptrace.grasp.recognize_grasp`). When it accepts none of the coarse
+        stage's, the result says so in a warning and is the unconstrained one.
+    accept_reach : float
+        Distance up to which ``accept`` needs D exact, m (the contact tolerance).
+    max_accept_tests : int
+        Rotations ``accept`` is asked about per stage (the coarse grid, each finer grid).
 
     Returns
     -------
@@ -546,13 +577,25 @@ def estimate_correction(
         n_refine = len(centres)
     else:
         W = rotation_grid(config.coarse_step_deg, config.max_deg)
-    E, D = evidence.energy(W)
+    reach = accept_reach if accept is not None else 0.0
+    E, D = evidence.energy(W, reach)
     n_eval = len(W)
     n_feasible = int(np.sum(np.max(np.maximum(-np.where(np.isfinite(D), D, 0), 0), axis=1)
                             <= config.max_penetration))  # fmt: skip
     e_identity = float(E[0])
     # Refine the best grid points that are not neighbours of a better one (distinct minima).
     order = np.argsort(E, kind="stable")
+    if accept is not None:
+        n_test = min(len(W), int(max_accept_tests))
+        ok = np.asarray(accept(W[order[:n_test]], D[order[:n_test]]), dtype=bool)
+        if not ok.any():
+            warnings.append(
+                f"none of the {n_test} corrections of least energy was accepted (contacts that"
+                " can hold the object); the unconstrained estimate is kept"
+            )
+            accept = None
+        else:
+            order = order[:n_test][ok]  # the accepted ones, least energy first
     seeds: list[np.ndarray] = []
     step = np.radians(config.coarse_step_deg)
     for i in order:
@@ -567,9 +610,17 @@ def estimate_correction(
             st = max(st / 3.0, config.fine_step_deg)
             Wl = rotation_grid(st, 1.5 * 3.0 * st, centre=centre)
             Wl = Wl[np.linalg.norm(Wl, axis=1) <= np.radians(config.max_deg) + 1e-12]
-            El, _ = evidence.energy(Wl)
+            El, Dl = evidence.energy(Wl, reach)
             n_eval += len(Wl)
-            j = int(np.argmin(El))
+            ol = np.argsort(El, kind="stable")
+            j = int(ol[0])
+            if accept is not None:
+                # only rotations of less energy than the accepted best can improve on it
+                better = ol[El[ol] < best_e]
+                f = _first_accepted(Wl, Dl, better, accept, max_accept_tests)
+                if f is None:
+                    continue  # none accepted is better: refine finer about the same centre
+                j = int(better[f])
             centre = Wl[j]
             if El[j] < best_e:
                 best_w, best_e = Wl[j], float(El[j])

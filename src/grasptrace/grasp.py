@@ -16,9 +16,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from grasptrace.contacts import ContactWeb, contact_web
-from grasptrace.correction import AfterEvidence
+from grasptrace.correction import AfterEvidence, estimate_correction
 from grasptrace.errors import ConfigError
 from grasptrace.fingers import FingersConfig, VirtualFingers, virtual_fingers
+from grasptrace.friction import bears_weight
 from grasptrace.hand import HandSegments
 from grasptrace.proximity import segment_surface_distances
 from grasptrace.reorientation import Reorientation
@@ -34,6 +35,7 @@ __all__ = [
     "recognize_grasp",
     "grasp_at_frame",
     "hold_hands",
+    "lifted_between",
     "after_evidence",
 ]
 
@@ -60,6 +62,18 @@ class GraspConfig:
         [ours: analysis.md's 2 cm. The default 1 cm radius (see ``SearchConfig.cost_radius``)
         leaves out a digit that the tracker error put 1-2 cm off, which then stays off and
         leaves the grasp unnamed].
+    lift_min : float
+        With ``SearchConfig.reorient = "estimate"``: an object the hand moved and whose
+        tracker sensor rose more than this during the hold was lifted, m; a lifted object
+        was held against its weight by a grasp, so when the estimate's contacts name none
+        (``unknown``), the least-energy correction whose contacts name one and can bear the
+        weight (``hold_friction``) is taken [ours: a person sliding or turning an object on
+        the table keeps the hand at its height to within a centimetre or so, one who carries
+        it lifts it by several; the tracker's position error is millimetres]. 0 disables.
+    hold_friction : float
+        Friction coefficient of skin on the object for that test [ours: 1.0, the top of
+        skin's 0.5-1 on common objects, so that only contacts no skin could hold with are
+        refused; analysis.md §8's 0.5 is the robot's].
     hold_frames : int
         With ``SearchConfig.reorient = "estimate"``: finger configurations taken evenly inside
         the hold (between grasp and release, each averaged like the grasp frame) that the one
@@ -74,12 +88,15 @@ class GraspConfig:
     near_object_distance: float = 0.05
     average_s: float = 0.1
     retry_unknown_radius: float = 0.02
+    lift_min: float = 0.02
+    hold_friction: float = 1.0
     hold_frames: int = 0
 
     def __post_init__(self) -> None:
-        v = self.retry_unknown_radius
-        if not (math.isfinite(v) and v >= 0):
-            raise ConfigError(f"GraspConfig.retry_unknown_radius: expected >= 0 m, found {v!r}")
+        for name in ("retry_unknown_radius", "lift_min", "hold_friction"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"GraspConfig.{name}: expected a finite value >= 0, found {v!r}")
         if int(self.hold_frames) != self.hold_frames or self.hold_frames < 0:
             raise ConfigError(
                 f"GraspConfig.hold_frames: expected an integer >= 0, found {self.hold_frames!r}"
@@ -157,6 +174,7 @@ def recognize_grasp(
     taxonomy: TaxonomyConfig | None = None,
     hold: HandSegments | None = None,
     after: AfterEvidence | None = None,
+    lifted_up_W: np.ndarray | None = None,
 ) -> GraspRecognition:
     """Re-orient the measured hand, then its contact web, virtual fingers and grasp label.
 
@@ -179,6 +197,10 @@ def recognize_grasp(
         More frames of the hold for the estimate (:func:`hold_hands`).
     after : grasptrace.correction.AfterEvidence, optional
         The pose after the task for the estimate (:func:`after_evidence`).
+    lifted_up_W : (3,) float, optional
+        Given when the hand lifted the object (:func:`grasp_at_frame` decides): the table's
+        unit normal. When the estimate's contacts name no grasp, its correction must then
+        leave contacts that name one and can bear the object's weight (``config.lift_min``).
 
     Returns
     -------
@@ -191,11 +213,28 @@ def recognize_grasp(
         segments, pivot_W, object_W, touched, config, search, fingers, taxonomy, hold, after
     )
     warnings = [] if reo is None else list(reo.warnings)
+    if (lifted_up_W is not None and touched and reo is not None and search.reorient == "estimate"
+            and label.id in ("unknown", "none")):  # fmt: skip
+        # [ours] A lifted object was held against its weight by a grasp: among the
+        # corrections, the one of least energy whose contacts name a grasp and can bear it.
+        # Asked only when the contacts name none: the measured normals of a named grasp are
+        # a few degrees off, and refusing it for them turned a right pinch into a hook
+        # 19 degrees off (development suite 9300000+).
+        held = _held_chain(segments, pivot_W, object_W, config, search, fingers, taxonomy,
+                           hold, after, np.asarray(lifted_up_W, dtype=float))  # fmt: skip
+        if held is not None:
+            warnings.append(
+                f"{subject}: {object_name!r} was lifted, but the contacts of the least-energy"
+                f" correction name no grasp; the least-energy correction whose contacts name one"
+                f" and can bear the object's weight ({held[0].angle_deg:.1f}° instead of"
+                f" {reo.angle_deg:.1f}°) makes {held[-1].id!r}, which is kept"
+            )
+            reo, T_corr, seg_c, web, vf, label = held
     retry = config.retry_unknown_radius
-    if label.id == "unknown" and touched and reo is not None and retry > search.cost_radius:
+    wide = _widened(search, retry)
+    if label.id == "unknown" and touched and reo is not None and wide is not None:
         # [ours] The object moved with the hand, so it was held: a digit the tracker error put
         # beyond the cost radius may have been left off. Search again with the wider radius.
-        wide = dataclasses.replace(search, cost_radius=retry)
         again = _chain(
             segments, pivot_W, object_W, touched, config, wide, fingers, taxonomy, hold, after
         )
@@ -208,6 +247,78 @@ def recognize_grasp(
             warnings += list(again[0].warnings)
             reo, T_corr, seg_c, web, vf, label = again
     return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
+
+
+def _held_chain(segments, pivot_W, object_W, config, search, fingers, taxonomy, hold, after, up):
+    """The estimate constrained to corrections whose contacts name a grasp and bear the
+    object's weight along ``up``, then the chain there; None when it finds none."""
+    verdicts: dict[bytes, bool] = {}
+
+    def accept(W: np.ndarray, D: np.ndarray) -> np.ndarray:
+        # Rotations that touch with the same segments share a verdict: the contact web is
+        # built once per set (its normals hardly change over a few degrees).
+        masks = D <= config.contact_tolerance
+        out = np.zeros(len(W), dtype=bool)
+        for i, T in enumerate(_corrections(W, pivot_W)):
+            key = masks[i].tobytes()
+            if key not in verdicts:
+                c = _label_at(segments.transformed(T), object_W, config, fingers, taxonomy)
+                verdicts[key] = _holds(c[-1], c[0], up, config.hold_friction)
+            out[i] = verdicts[key]
+        return out
+
+    reo = estimate_correction(
+        segments, pivot_W, object_W.points, config=search.correction,
+        weights=search.weight_array, touched=True, hold=hold, after=after, accept=accept,
+        accept_reach=config.contact_tolerance + 0.005,  # exact past the tolerance
+    )  # fmt: skip
+    seg_c = segments.transformed(reo.T_W_correction)
+    web, vf, label = _label_at(seg_c, object_W, config, fingers, taxonomy)
+    if not _holds(label, web, up, config.hold_friction):
+        return None
+    return reo, reo.T_W_correction, seg_c, web, vf, label
+
+
+def _corrections(W: np.ndarray, pivot_W: np.ndarray) -> np.ndarray:
+    """(k, 4, 4) rotations by the rotation vectors W (k, 3) about the pivot."""
+    R = Rotation.from_rotvec(W).as_matrix()
+    T = np.tile(np.eye(4), (len(W), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = pivot_W - R @ pivot_W
+    return T
+
+
+def _label_at(seg_c, object_W, config, fingers, taxonomy):
+    """Contact web, virtual fingers and label of a hand placed as given."""
+    web = contact_web(seg_c, object_W, config.contact_tolerance)
+    vf = virtual_fingers(web, fingers)
+    return web, vf, classify_grasp(web, vf, seg_c, taxonomy)
+
+
+def _holds(label, web, up_W, friction: float) -> bool:
+    """Whether the contacts name a grasp and can bear the object's weight.
+
+    Force balance only (a necessary condition): some non-negative combination of forces in
+    the contacts' friction cones (pyramids of 8 sides, coefficient ``friction``) points up,
+    along ``up_W``. A hand that pushes a lifted object from one side only, or presses it down
+    from above, cannot hold it; two opposed contacts can, by friction; a hook under a handle
+    can.
+    """
+    if label is None or label.id in ("unknown", "none") or web is None or not web.contacts:
+        return False
+    return bears_weight([c.normal for c in web.contacts], up_W, friction=friction)
+
+
+def _widened(search: SearchConfig, radius: float) -> SearchConfig | None:
+    """The re-orientation's parameters with its reach for contacts widened to ``radius`` (m):
+    the search's cost radius, or the estimate's contact truncation; None when not wider."""
+    if search.reorient == "estimate":
+        if radius <= search.estimate_contact_radius:
+            return None
+        return dataclasses.replace(search, estimate_contact_radius=radius)
+    if radius <= search.cost_radius:
+        return None
+    return dataclasses.replace(search, cost_radius=radius)
 
 
 def _average_half_window(track: HandTrack, config: GraspConfig) -> int:
@@ -272,6 +383,7 @@ def grasp_at_frame(
     fingers: FingersConfig | None = None,
     taxonomy: TaxonomyConfig | None = None,
     after: AfterEvidence | None = None,
+    up_W: np.ndarray | None = None,
 ) -> GraspRecognition:
     """Pass 2 at a subtask's grasp frame: the still hand averaged there, then the chain.
 
@@ -286,6 +398,10 @@ def grasp_at_frame(
         The release frame, for the estimate's hold frames (:func:`hold_hands`).
     touched, subject, object_name, config, search, fingers, taxonomy, after
         As for :func:`recognize_grasp`.
+    up_W : (3,) float, optional
+        The table's normal: with it, the object counts as lifted when the tracker sensor
+        rose more than ``config.lift_min`` along it between ``k`` and ``end`` (see
+        ``lifted_up_W`` of :func:`recognize_grasp`).
 
     Returns
     -------
@@ -307,11 +423,29 @@ def grasp_at_frame(
     hold = None
     if config.reorient and search is not None and search.reorient == "estimate" and touched:
         hold = hold_hands(track, k, end, config)
+    lifted = None
+    if up_W is not None and touched and lifted_between(track, k, end, up_W, config=config):
+        lifted = np.asarray(up_W, dtype=float) / np.linalg.norm(up_W)
     return recognize_grasp(
         seg_k, pivot, object_W, touched=touched, subject=subject, object_name=object_name,
         config=config, search=search, fingers=fingers, taxonomy=taxonomy, hold=hold,
-        after=after,
+        after=after, lifted_up_W=lifted,
     )  # fmt: skip
+
+
+def lifted_between(
+    track: HandTrack, k: int, end: int | None, up_W, *, config: GraspConfig | None = None
+) -> bool:
+    """Whether the tracker sensor rose more than ``config.lift_min`` along ``up_W`` between
+    the grasp frame ``k`` and the release frame ``end`` (False without ``end`` or with
+    ``lift_min`` 0): the hand lifted what it held (see ``GraspConfig.lift_min``)."""
+    config = config or GraspConfig()
+    if end is None or config.lift_min <= 0:
+        return False
+    up = np.asarray(up_W, dtype=float)
+    up = up / np.linalg.norm(up)
+    rise = (track.pivot_W[k : end + 1] - track.pivot_W[k]) @ up
+    return bool(np.isfinite(rise).any() and float(np.nanmax(rise)) > config.lift_min)
 
 
 def after_evidence(

@@ -96,6 +96,11 @@ def _pass3(st, track: HandTrack, g, loc, recording: Recording, config: Config):
     return motion, motion.T_W_Os[-1], track_error(obj, track, motion), w
 
 
+def _up(scene) -> np.ndarray | None:
+    """The table's upward normal (None without a table plane)."""
+    return None if scene.plane is None else scene.plane.normal
+
+
 def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Config, lap):
     """Pass 2 and 3 of a subtask again, the tracker-error estimate given the object's pose
     after the task (:func:`grasptrace.grasp.after_evidence`): (result, warnings), or None
@@ -116,7 +121,7 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
         track, st.grasp_frame_index, world_points(model, loc.T_W_O), end=st.release_index,
         touched=loc.touched, subject=f"subtask {st.index}", object_name=loc.name,
         config=config.grasp, search=config.search, fingers=config.fingers,
-        taxonomy=config.taxonomy, after=evidence,
+        taxonomy=config.taxonomy, after=evidence, up_W=_up(scene),
     )  # fmt: skip
     lap("grasp")
     robot = _robot(st, track, g, loc, scene, config)
@@ -191,7 +196,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 track, st.grasp_frame_index, world_points(scene.models[loc.name], loc.T_W_O),
                 end=st.release_index, touched=loc.touched, subject=f"subtask {st.index}",
                 object_name=loc.name, config=config.grasp, search=config.search,
-                fingers=config.fingers, taxonomy=config.taxonomy,
+                fingers=config.fingers, taxonomy=config.taxonomy, up_W=_up(scene),
             )  # fmt: skip
             sw += g.warnings
         lap("grasp")
