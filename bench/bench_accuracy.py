@@ -432,13 +432,19 @@ def method_config(method: str) -> Config:
     """The configuration of a leaf-suite method: a ``SearchConfig.reorient`` value, with
     ``+holdN`` for the estimate over N frames of the hold (``GraspConfig.hold_frames``),
     ``+afterX`` for the after-pose term's weight X (``estimate_after_weight``; ``+after0``
-    without it) and ``+ascaleX`` for its scale X mm (``estimate_after_scale``)."""
+    without it), ``+ascaleX`` for its scale X mm (``estimate_after_scale``) and ``+liftX``
+    for the lifted-object test's rise X cm (``GraspConfig.lift_min``; ``+lift0`` without
+    it), ``+retryX`` for the unnamed grasp's retry radius X cm (``+retry0`` without it)."""
     name, *mods = method.split("+")
     base = Config()
-    search, hold = {"reorient": name}, 0
+    search, hold, grasp = {"reorient": name}, 0, {}
     for m in mods:
         if m.startswith("hold"):
             hold = int(m[4:])
+        elif m.startswith("lift"):
+            grasp["lift_min"] = float(m[4:]) * 1e-2
+        elif m.startswith("retry"):
+            grasp["retry_unknown_radius"] = float(m[5:]) * 1e-2
         elif m.startswith("ascale"):
             search["estimate_after_scale"] = float(m[6:]) * 1e-3
         elif m.startswith("after"):
@@ -448,7 +454,7 @@ def method_config(method: str) -> Config:
     return dataclasses.replace(
         base,
         search=dataclasses.replace(base.search, **search),
-        grasp=dataclasses.replace(base.grasp, hold_frames=hold),
+        grasp=dataclasses.replace(base.grasp, hold_frames=hold, **grasp),
     )
 
 

@@ -109,9 +109,14 @@ def angle(R):
 def run(e: dict, config: Config, opts: dict | None = None):
     t0 = time.process_time()
     hold = hold_of(e, opts or {}) if e["touched"] else None
+    # ``lift``: the lifted-object test with the truth as the proxy for "lifted" (every leaf
+    # suite task but the pushes, ``unknown``, carries its object; the pipeline decides from the
+    # sensor's rise, GraspConfig.lift_min)
+    up = np.array([0.0, 0.0, 1.0]) if (opts or {}).get("lift") and e["leaf"] != "unknown" else None
     g = recognize_grasp(
         e["seg"], e["pivot"], e["obj"], touched=e["touched"], config=config.grasp,
         search=config.search, fingers=config.fingers, taxonomy=config.taxonomy, hold=hold,
+        lifted_up_W=up,
     )  # fmt: skip
     dt = time.process_time() - t0
     C = g.T_W_correction[:3, :3]
@@ -171,7 +176,7 @@ def parse_variant(text: str) -> tuple[Config, dict]:
     tax = Config().taxonomy
     for p in parts[1:]:
         k, v = p.split("=")
-        if k == "hold":
+        if k in ("hold", "lift"):
             opts[k] = v
             continue
         if k == "tie":
