@@ -13,7 +13,8 @@ from grasptrace.cli import main
 from grasptrace.export import read_trajectory
 from grasptrace.schema import task_errors
 
-SEED = 5  # a test seed (benchmarks use 100000+)
+SEED = 6  # a test seed (benchmarks use 100000+); seed 5 makes no parallel-jaw grasp since the
+# simulated pinches bear their block (no adjustment passes the penetration check; BENCHMARKS.md)
 
 
 @pytest.fixture(scope="module")
