@@ -154,9 +154,7 @@ def _chain(segments, pivot_W, object_W, touched, config, search, fingers, taxono
         reo = reorient(segments, pivot_W, object_W.points, search, touched, hold=hold, after=after)
         T_corr = reo.T_W_correction
     seg_c = segments.transformed(T_corr)
-    web = contact_web(seg_c, object_W, config.contact_tolerance)
-    vf = virtual_fingers(web, fingers)
-    label = classify_grasp(web, vf, seg_c, taxonomy)
+    web, vf, label = _label_at(seg_c, object_W, config, fingers, taxonomy)
     return reo, T_corr, seg_c, web, vf, label
 
 
