@@ -153,3 +153,19 @@ def test_the_carried_cylinder_was_lifted(at_grasp):
         GraspConfig(lift_min=float("nan"))
     with pytest.raises(ConfigError, match="hold_friction"):
         GraspConfig(hold_friction=-0.5)
+
+
+def test_the_unnamed_grasp_retry_widens_what_each_method_reads():
+    # the paper's search reads cost_radius, the estimate its contact truncation: the retry of
+    # an unnamed grasp must widen the one its method reads (it once widened cost_radius for
+    # both, so the estimate ran again unchanged)
+    from grasptrace.grasp import _widened
+
+    paper = SearchConfig()
+    est = dataclasses.replace(paper, reorient="estimate")
+    assert _widened(paper, 0.02).cost_radius == 0.02
+    wide = _widened(est, 0.02)
+    assert wide.estimate_contact_radius == 0.02 and wide.correction.contact_radius == 0.02
+    assert wide.cost_radius == est.cost_radius
+    assert _widened(paper, paper.cost_radius) is None
+    assert _widened(est, est.estimate_contact_radius) is None

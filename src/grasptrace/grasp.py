@@ -27,7 +27,7 @@ from grasptrace.search import SearchConfig, reorient
 from grasptrace.surface import OrientedPoints
 from grasptrace.taxonomy import GraspLabel, TaxonomyConfig, classify_grasp
 from grasptrace.track import HandTrack
-from grasptrace.transforms import invert_transform
+from grasptrace.transforms import invert_transform, make_transform
 
 __all__ = [
     "GraspConfig",
@@ -257,7 +257,8 @@ def _held_chain(segments, pivot_W, object_W, config, search, fingers, taxonomy, 
         # built once per set (its normals hardly change over a few degrees).
         masks = D <= config.contact_tolerance
         out = np.zeros(len(W), dtype=bool)
-        for i, T in enumerate(_corrections(W, pivot_W)):
+        R = Rotation.from_rotvec(W).as_matrix()  # rotations about the pivot
+        for i, T in enumerate(make_transform(R, pivot_W - R @ pivot_W)):
             key = masks[i].tobytes()
             if key not in verdicts:
                 c = _label_at(segments.transformed(T), object_W, config, fingers, taxonomy)
@@ -275,15 +276,6 @@ def _held_chain(segments, pivot_W, object_W, config, search, fingers, taxonomy, 
     if not _holds(label, web, up, config.hold_friction):
         return None
     return reo, reo.T_W_correction, seg_c, web, vf, label
-
-
-def _corrections(W: np.ndarray, pivot_W: np.ndarray) -> np.ndarray:
-    """(k, 4, 4) rotations by the rotation vectors W (k, 3) about the pivot."""
-    R = Rotation.from_rotvec(W).as_matrix()
-    T = np.tile(np.eye(4), (len(W), 1, 1))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = pivot_W - R @ pivot_W
-    return T
 
 
 def _label_at(seg_c, object_W, config, fingers, taxonomy):
