@@ -25,6 +25,7 @@ from grasptrace.robot import (
     contact_wrenches,
     epsilon_from_wrenches,
     ferrari_canny_epsilon,
+    flat_pads_pair,
     gripper_boxes,
     robot_grasps,
     robot_plan,
@@ -577,3 +578,165 @@ def test_pads_flat_on_faces_come_before_pads_on_edges():
                         config=RobotConfig(axis_tilts=(0.0,), opposed_normals_deg=0.0))  # fmt: skip
     assert e.made and e.force_closure and e.adjustment["axis_tilt_deg"] == 0.0
     assert e.epsilon < g.epsilon
+
+
+# --------------------------------------------------------------------------- flat pads' patches
+
+
+def test_flat_pads_pair_on_overlapping_apart_and_touching_patches():
+    square = np.array([[0.0, 0.0], [0.01, 0.0], [0.01, 0.01], [0.0, 0.01]])
+    # overlapping hulls: a pair of coincident points, inside both
+    p1, p2 = flat_pads_pair(square, square + [0.008, 0.005], 0.001)
+    np.testing.assert_allclose(p1, p2, atol=1e-12)
+    assert np.all((p1 >= np.array([0.008, 0.005]) - 1e-12) & (p1 <= 0.01 + 1e-12))
+    # 3 mm apart along x: farther than a 2.5-mm reach, nearer than 3.3 mm (the octagon's
+    # inscribed radius at 3.3 mm is 3.05 mm); the pair found is 3 mm apart along x
+    apart = square + [0.013, 0.0]
+    assert flat_pads_pair(square, apart, 0.0025) is None
+    p1, p2 = flat_pads_pair(square, apart, 0.0033)
+    assert np.linalg.norm(p2 - p1) == pytest.approx(0.003, abs=1e-12)
+    assert p1[0] == pytest.approx(0.01) and p2[0] == pytest.approx(0.013)
+    # one point, and a segment crossing the other square
+    assert flat_pads_pair(np.array([[0.005, 0.005]]), square, 1e-6) is not None
+    seg = np.array([[-0.01, 0.005], [0.02, 0.005]])
+    assert flat_pads_pair(seg, square, 1e-6) is not None
+    assert flat_pads_pair(seg + [0.0, 0.02], square, 0.005) is None
+    assert flat_pads_pair(np.zeros((0, 2)), square, 0.01) is None
+
+
+def test_flat_pads_pair_agrees_with_the_hulls_distance_by_brute_force():
+    # brute force: the distance between two convex polygons is 0 when they intersect (some
+    # dense point of one lies in the other), else the least point-to-segment distance
+    from scipy.spatial import Delaunay
+
+    def seg_dist(p, a, b):
+        t = np.clip(((p - a) @ (b - a)) / max((b - a) @ (b - a), 1e-30), 0, 1)
+        return np.linalg.norm(p - (a + t[..., None] * (b - a)), axis=-1)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    def hull_distance(q1, q2):
+        d1, d2 = Delaunay(q1), Delaunay(q2)
+        if (d2.find_simplex(q1) >= 0).any() or (d1.find_simplex(q2) >= 0).any():
+            return 0.0
+        for a in q1:  # two segments crossing (every segment between two points of a set)
+            for b in q1:
+                for c in q2:
+                    for e in q2:
+                        if (cross(a, b, c) * cross(a, b, e) < 0
+                                and cross(c, e, a) * cross(c, e, b) < 0):  # fmt: skip
+                            return 0.0
+        best = np.inf
+        for a, b in ((q1, q2), (q2, q1)):
+            for i in range(b.shape[0]):
+                for j in range(b.shape[0]):
+                    if i != j:
+                        best = min(best, float(seg_dist(a, b[i], b[j]).min()))
+        return best
+
+    rng = np.random.default_rng(11)
+    decided = 0
+    for _ in range(200):
+        q1 = rng.uniform(0, 0.01, (int(rng.integers(3, 9)), 2))
+        q2 = rng.uniform(0, 0.01, (int(rng.integers(3, 9)), 2)) + rng.uniform(-0.02, 0.02, 2)
+        d = hull_distance(q1, q2)
+        reach = float(rng.uniform(0.0005, 0.006))
+        pair = flat_pads_pair(q1, q2, reach)
+        if d <= reach * math.cos(math.pi / 8) - 1e-9:  # inside the octagon's inscribed disc
+            assert pair is not None
+            decided += 1
+        elif d > reach + 1e-9:
+            assert pair is None
+            decided += 1
+        if pair is not None:
+            # the pair lies in the hulls and within reach
+            assert np.linalg.norm(pair[1] - pair[0]) <= reach * (1 + 1e-9)
+            assert Delaunay(q1).find_simplex(pair[0], tol=1e-9) >= 0
+            assert Delaunay(q2).find_simplex(pair[1], tol=1e-9) >= 0
+            assert np.linalg.norm(pair[1] - pair[0]) >= d - 1e-9
+    assert decided >= 150
+
+
+def stepped_plate() -> OrientedPoints:
+    """A 2-mm plate (y in [-1, 1] mm, x in [-20, 20], z in [0, 60] mm) with a 1.5-mm strip
+    raised on its -y face over x >= 0: samples on a 2-mm grid, the strip's face at y = -2.5."""
+    g = np.arange(-0.02, 0.02 + 1e-9, 0.002)
+    zs = np.arange(0.0, 0.06 + 1e-9, 0.002)
+    X, Z = (a.ravel() for a in np.meshgrid(g, zs))
+    plus = np.column_stack([X, np.full_like(X, 0.001), Z])
+    minus = np.column_stack([X, np.where(X >= 0, -0.0025, -0.001), Z])
+    n = np.concatenate([np.tile([0, 1.0, 0], (X.size, 1)), np.tile([0, -1.0, 0], (X.size, 1))])
+    return OrientedPoints(np.concatenate([plus, minus]), n, 0.002)
+
+
+def test_pads_flat_on_patches_that_overlap_hold_though_their_centroids_do_not_face():
+    # The +y pad rests on the plate's whole face under it (x in [-11, 11] mm), the -y pad only
+    # on the raised strip (x in [0, 11] mm): the patches' centroids lie 5.5 mm apart along x
+    # across a 3.5-mm opening, their line 58 degrees off the pads' normals, but the pads
+    # overlap over x in [0, 11] mm, where each pushes straight at the other: force closure.
+    model = stepped_plate()
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.0])
+    web, vf = _pinch([0.0, 0.001, 0.045], [0.0, -0.0025, 0.045], [0, 1, 0], [0, -1, 0])
+    kw = dict(grippers=("parallel_jaw",), approach_W=np.array([0.0, 0.0, -1.0]))
+    cfg = RobotConfig(rotations_deg=(0.0,), backoffs=(0.0,))
+    (g,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, model, T, None, **kw,
+                        config=cfg)  # fmt: skip
+    assert g.made and g.force_closure and g.epsilon > 0
+    assert g.opening_m == pytest.approx(0.0035 + 2 * cfg.clearance, abs=1e-9)
+    # the contacts: a pair straight across, on the strip's part of the overlap, on the faces
+    c = g.contacts_object
+    assert c[0, 0] == pytest.approx(c[1, 0], abs=1e-9) and c[0, 2] == pytest.approx(c[1, 2])
+    assert 0.0 <= c[0, 0] <= 0.011 + 1e-9
+    np.testing.assert_allclose(sorted(c[:, 1]), [-0.0025, 0.001], atol=1e-9)
+    assert antipodal(c[0], g.normals_object[0], c[1], g.normals_object[1], friction=MU)
+    # by the centroids alone it is not force closure
+    (o,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, model, T, None, **kw,
+                        config=RobotConfig(rotations_deg=(0.0,), backoffs=(0.0,),
+                                           patch_contacts=False))  # fmt: skip
+    assert o.made and not o.force_closure
+    assert abs(o.contacts_object[0, 0] - o.contacts_object[1, 0]) > 0.004
+
+
+def test_a_thumb_resting_on_the_edge_does_not_turn_the_squeeze_off_the_faces():
+    # A lateral pinch of a 3-mm plate: the thumb's tip on its -y face, the thumb's proximal
+    # phalanx on its top edge (normal +z), the index's side on its +y face. The thumb side's
+    # mean normal is 45 degrees off the index's; the faces that face each other are what
+    # squeeze, so the jaw closes across the 3 mm along the faces' normal.
+    model = oriented_points_from_mesh(trimesh.creation.box((0.03, 0.003, 0.06)))
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web = web_of(contact("thumb_prox", [-0.012, 0.0, 0.06], [0, 0, 1]),
+                 contact("thumb_dist", [-0.01, -0.0015, 0.045], [0, -1, 0]),
+                 contact("index_dist", [0.01, 0.0015, 0.045], [0, 1, 0]))  # fmt: skip
+    vf = fingers_of((("thumb",), [0, 1, 0]), (("index",), [0, -1, 0]))
+    kw = dict(grippers=("parallel_jaw",), approach_W=np.array([0.0, 0.0, -1.0]))
+    (g,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, model, T, TABLE, **kw)
+    assert g.made and g.force_closure
+    np.testing.assert_allclose(np.abs(g.closing_axis_object), [0, 1, 0], atol=1e-9)
+    assert g.opening_m == pytest.approx(0.003 + 2 * RobotConfig().clearance, abs=1e-6)
+    # counting every contact (squeeze_deg 0), the thumb side's mean normal is 45 degrees off
+    # the index's: not opposed, the jaw is mapped on the contacts' line, across the width
+    (w,) = robot_grasps("nonvolar.composite.lateral_pinch", web, vf, model, T, TABLE, **kw,
+                        config=RobotConfig(squeeze_deg=0.0))  # fmt: skip
+    assert not (w.made and abs(w.closing_axis_object[1]) > 0.99)
+
+
+def test_on_a_curved_object_every_contact_squeezes():
+    # contacts around a cylinder (normals in its cross-section every 30 degrees, the thumb's
+    # side from 150 to 210 degrees, the fingers' from -60 to 60): each has one on the other
+    # side pushing back, so the means are the plain means
+    from grasptrace.robot import _opposing_normals
+
+    def ring(degrees):
+        a = np.radians(degrees)
+        return np.column_stack([np.cos(a), np.sin(a), np.zeros_like(a)])
+
+    thumb, fingers = ring(np.array([150.0, 180.0, 210.0])), ring(np.arange(-60.0, 61.0, 30.0))
+    n_plus, n_minus = _opposing_normals(thumb, fingers, 20.0)
+    np.testing.assert_allclose(n_plus, [-1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(n_minus, [1, 0, 0], atol=1e-12)
+    # a contact perpendicular to all of the other side's (on the cylinder's end) is left out
+    n_plus, _ = _opposing_normals(np.vstack([thumb, [0, 0, 1]]), fingers, 20.0)
+    np.testing.assert_allclose(n_plus, [-1, 0, 0], atol=1e-12)
+    n_all, _ = _opposing_normals(np.vstack([thumb, [0, 0, 1]]), fingers, 0.0)
+    assert n_all[2] > 0.3

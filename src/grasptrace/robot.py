@@ -37,10 +37,12 @@ non-collinear contacts with friction need no twist resistance).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
 from grasptrace.contacts import ContactWeb, digit_of
@@ -61,6 +63,7 @@ __all__ = [
     "RobotGraspFailure",
     "RobotPlan",
     "antipodal",
+    "flat_pads_pair",
     "contact_wrenches",
     "epsilon_from_wrenches",
     "ferrari_canny_epsilon",
@@ -267,6 +270,91 @@ def antipodal(p1, n1, p2, n2, *, friction: float):
     return bool(out) if out.ndim == 0 else out
 
 
+_OCTAGON = np.array([[math.cos(a), math.sin(a)] for a in np.arange(8) * math.pi / 4])
+# the octagon's edge normals (up to sign) and its support along each
+_OCTAGON_AXES = np.array([[math.cos(a), math.sin(a)] for a in (np.arange(4) + 0.5) * math.pi / 4])
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, 1)
+
+
+def _segment_normals(q: np.ndarray) -> np.ndarray:
+    """Unit normals of every segment between two of the 2-D points ``q`` (n, 2)."""
+    i, j = _pairs(q.shape[0])
+    d = q[j] - q[i]
+    length = np.hypot(d[:, 0], d[:, 1])
+    keep = length > 1e-12
+    return np.column_stack([-d[keep, 1], d[keep, 0]]) / length[keep, None]
+
+
+def flat_pads_pair(q1, q2, reach: float):
+    """Two points, one in each of two flat contact patches, within ``reach`` of each other.
+
+    Two parallel pads squeezing an object touch it over patches, and each pad's force may act
+    anywhere in its patch's convex hull (the pad is rigid and flat). The line between a point
+    of each is inside both friction cones exactly when the two points lie within
+    ``friction · opening`` of each other across the pads' plane: that is ``reach``. So the
+    pads hold (the antipodal test with patches) when the patches' hulls come that close.
+
+    The disc of radius ``reach`` is taken as its inscribed octagon (conservative by at most
+    8 %): a separating-axis test over every segment normal of the two point sets and the
+    octagon's edge normals says whether the hulls come that close, and a small linear
+    programme then gives the nearest pair (the least octagon gauge of their difference).
+
+    Parameters
+    ----------
+    q1, q2 : (n1, 2), (n2, 2) float
+        The patches' points in the pads' plane, m.
+    reach : float
+        Largest distance between the two points, m.
+
+    Returns
+    -------
+    (p1, p2) : two (2,) float arrays, or None
+        Points of the two hulls at most ``reach`` apart; None when there are none (or a
+        patch is empty).
+    """
+    q1, q2 = np.asarray(q1, dtype=float).reshape(-1, 2), np.asarray(q2, dtype=float).reshape(-1, 2)
+    if not _patches_within(q1, q2, reach):
+        return None
+    p1, p2 = _nearest_pair(q1, q2)
+    return (p1, p2) if np.linalg.norm(p2 - p1) <= reach * (1 + 1e-9) else None
+
+
+def _patches_within(q1: np.ndarray, q2: np.ndarray, reach: float) -> bool:
+    """Whether the hulls of ``q1`` and ``q2`` (n, 2) come within the octagon of ``reach``."""
+    if q1.shape[0] == 0 or q2.shape[0] == 0 or not reach > 0:
+        return False
+    # the bounding boxes first (their axes are two of the octagon's vertex directions)
+    lo1, hi1, lo2, hi2 = q1.min(axis=0), q1.max(axis=0), q2.min(axis=0), q2.max(axis=0)
+    if np.any((hi1 < lo2 - reach) | (hi2 < lo1 - reach)):
+        return False
+    axes = np.concatenate([_segment_normals(q1), _segment_normals(q2), _OCTAGON_AXES])
+    a, b = q1 @ axes.T, q2 @ axes.T  # (n, axes)
+    h = reach * np.abs(_OCTAGON @ axes.T).max(axis=0)  # the octagon's support (symmetric)
+    return not np.any((a.max(axis=0) < b.min(axis=0) - h) | (b.max(axis=0) + h < a.min(axis=0)))
+
+
+def _nearest_pair(q1: np.ndarray, q2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points of the hulls of ``q1`` and ``q2`` (n, 2) whose difference has the least
+    octagon gauge (a linear programme)."""
+    n1, n2 = q1.shape[0], q2.shape[0]
+    # x = [lambda (n1), nu (n2), kappa (8)] >= 0; sum lambda = sum nu = 1;
+    # q2' nu - q1' lambda - octagon' kappa = 0; minimise sum kappa (the difference's gauge).
+    A_eq = np.zeros((4, n1 + n2 + 8))
+    A_eq[0, :n1], A_eq[1, n1 : n1 + n2] = 1.0, 1.0
+    A_eq[2:, :n1], A_eq[2:, n1 : n1 + n2], A_eq[2:, n1 + n2 :] = -q1.T, q2.T, -_OCTAGON.T
+    cost = np.concatenate([np.zeros(n1 + n2), np.ones(8)])
+    res = linprog(cost, A_eq=A_eq, b_eq=[1.0, 1.0, 0.0, 0.0], bounds=(0, None),
+                  method="highs")  # fmt: skip
+    if res.status != 0:
+        raise GrasptraceError(f"flat_pads_pair: the linear programme failed ({res.message})")
+    lam, nu = res.x[:n1], res.x[n1 : n1 + n2]
+    return lam @ q1 / lam.sum(), nu @ q2 / nu.sum()
+
+
 def contact_wrenches(points, normals, centre, radius: float, *, friction: float,
                      edges: int = 8) -> np.ndarray:  # fmt: skip
     """Wrenches of the edges of the contacts' linearised friction cones.
@@ -355,8 +443,10 @@ class RobotConfig:
     rotations_deg : tuple of float
         Rotations about the closing axis tried, degrees [ours: "a few degrees"; up to 30].
     backoffs : tuple of float
-        Back-offs along the approach tried, m [ours: up to 16 mm, less than half a pad, so
-        the object stays between the pads].
+        Back-offs along the approach tried, m [ours: up to 18 mm, just under half a 38-mm
+        pad, so the pads still reach past the contacts' middle (the object's widest part
+        when squeezed across it); a cylinder 70 mm across keeps off the palm only when backed
+        off 16 mm or more].
     min_patch_half : float
         Least half-size of a pad's contact patch, m [ours: 2 mm, a rubber pad's contact].
     patch_band : float
@@ -380,6 +470,11 @@ class RobotConfig:
         squeeze along their normals; where a thin object is pinched, soft fingertips sit
         centimetres apart along its faces and the line between their centroids runs along
         the object, not across it]. 0 maps every grasp to the contacts' line (§8's words).
+    squeeze_deg : float
+        A side's contact counts in its mean normal (the normals' axis above) only when some
+        contact of the other side pushes back at it, their normals more than this past
+        perpendicular, degrees [ours: a segment resting on a third face steadies the object,
+        it does not squeeze it; 0 counts every contact].
     max_quality_trials : int
         Passing candidates of a three-finger grasp tried for force closure (each needs a
         6-D convex hull), in order of least change [ours].
@@ -397,6 +492,10 @@ class RobotConfig:
         the footprint: the object's normal), in units of the model's sample spacing [ours: 2,
         so that a face running on past the footprint has a sample there (Poisson-disk samples
         leave gaps up to about twice their spacing)].
+    patch_contacts : bool
+        Two pads are antipodal when some pair of points of their contact patches is, not only
+        their centroids [ours: a pad's force acts anywhere on the patch it presses; a thin
+        object pinched between pads that overlap it is held]; the pair becomes the contacts.
     chunk : int
         Candidates evaluated together; the search stops after the first chunk holding a
         force-closure grasp (speed only, same answer).
@@ -408,7 +507,7 @@ class RobotConfig:
     max_face_gap: float = 0.003
     rotations_deg: tuple[float, ...] = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0,
                                         30.0, -30.0)  # fmt: skip
-    backoffs: tuple[float, ...] = (0.0, 0.004, 0.008, 0.012, 0.016)
+    backoffs: tuple[float, ...] = (0.0, 0.004, 0.008, 0.012, 0.016, 0.018)
     min_patch_half: float = 0.002
     patch_band: float = 0.001
     start_margin: float = 0.01
@@ -416,14 +515,17 @@ class RobotConfig:
     axis_tilts: tuple[float, ...] = (0.0, 0.5, 1.0)
     max_axis_tilt_deg: float = 60.0
     opposed_normals_deg: float = 20.0
+    squeeze_deg: float = 20.0
     max_quality_trials: int = 3
     clearance: float = 0.001
     edge_ring: float = 2.0
     chunk: int = 12
+    patch_contacts: bool = True
 
     def __post_init__(self) -> None:
         for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
-                     "patch_band", "clearance", "edge_ring", "opposed_normals_deg"):  # fmt: skip
+                     "patch_band", "clearance", "edge_ring", "opposed_normals_deg",
+                     "squeeze_deg"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"RobotConfig.{name}: expected a finite value >= 0, found {v!r}")
@@ -449,7 +551,9 @@ class RobotGrasp:
     opening_m : float
         Opening w, m.
     contacts_object : (k, 3) float
-        Pad contact points (their patches' centroids) in O, m; one per pad.
+        Pad contact points in O, m; one per pad: their patches' centroids, or, for two pads
+        resting flat whose centroids do not face each other, the nearest pair of points of
+        their patches (see :func:`flat_pads_pair`).
     normals_object : (k, 3) float
         Outward contact normals at them: the pad face's normal (along the closing axis) where
         the pad's face rests on the object, the object's where the pad's edge presses into a
@@ -620,6 +724,38 @@ def _slerp(a: np.ndarray, b: np.ndarray, f: float) -> np.ndarray:
     return (math.sin((1 - f) * angle) * a + math.sin(f * angle) * b) / math.sin(angle)
 
 
+def _opposing_normals(n_plus: np.ndarray, n_minus: np.ndarray, squeeze_deg: float):
+    """Each side's mean contact normal, over the contacts that squeeze against the other side.
+
+    [ours] A contact squeezes against the other side when some contact of that side pushes
+    back at it: their normals are more than ``squeeze_deg`` past perpendicular. A segment
+    resting on a third face, its normal perpendicular to all of the other side's (a thumb's
+    proximal phalanx on a key's edge while its tip and the index press the key's faces),
+    steadies the object and does not squeeze it, so its normal does not turn the squeeze.
+    On a curved object every contact has some contact pushing back: all are kept.
+
+    Parameters
+    ----------
+    n_plus, n_minus : (a, 3), (b, 3) float
+        The two sides' outward unit contact normals.
+    squeeze_deg : float
+        Least angle past perpendicular of a squeezing pair, degrees (0: every contact).
+
+    Returns
+    -------
+    (n_plus, n_minus) : (3,) float or None each
+        Unit mean normals (None where they cancel).
+    """
+    n_plus, n_minus = n_plus.reshape(-1, 3), n_minus.reshape(-1, 3)
+    if squeeze_deg > 0.0 and n_plus.shape[0] and n_minus.shape[0]:
+        pairs = n_plus @ n_minus.T <= -math.sin(math.radians(squeeze_deg))  # (a, b)
+        keep_plus, keep_minus = pairs.any(axis=1), pairs.any(axis=0)
+        if keep_plus.any() and keep_minus.any():
+            n_plus, n_minus = n_plus[keep_plus], n_minus[keep_minus]
+    mean = [_unit(n.mean(axis=0)) if n.shape[0] else None for n in (n_plus, n_minus)]
+    return mean[0], mean[1]
+
+
 def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, config):
     """The mapped gripper frames in O (one per closing-axis tilt), or a reason."""
     palm_touches = any(c.segment == "palm" for c in web.contacts)
@@ -639,10 +775,11 @@ def _initial_frame(label_id, web, fingers, T_W_O, approach_W, table_plane, confi
         # [ours] The axis the object's surface normals at the two sides' contacts agree on:
         # a gripper's flat pads hold best squeezing along it (antipodal), where the person's
         # soft fingertips could sit a little off it. The adjustment may tilt toward it.
-        n_plus = _unit(np.mean([c.normal for c in web.contacts
-                                if (digit_of(c.segment) or "palm") in plus], axis=0))  # fmt: skip
-        n_minus = _unit(np.mean([c.normal for c in web.contacts
-                                 if (digit_of(c.segment) or "palm") in minus], axis=0))  # fmt: skip
+        n_plus, n_minus = _opposing_normals(
+            np.array([c.normal for c in web.contacts if (digit_of(c.segment) or "palm") in plus]),
+            np.array([c.normal for c in web.contacts if (digit_of(c.segment) or "palm") in minus]),
+            config.squeeze_deg,
+        )
         y_n = None if n_plus is None or n_minus is None else _unit(n_plus - n_minus)
         tilt = 0.0 if y_n is None else math.degrees(math.acos(float(np.clip(y @ y_n, -1, 1))))
         opposed = (
@@ -987,6 +1124,25 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
             # about the pad's normal (the faces meeting at an edge do not).
             anti = antipodal(cen_G[:, 0], nrm_G[:, 0], cen_G[:, 1], nrm_G[:, 1],
                              friction=config.friction)  # fmt: skip
+            # [ours] Pads resting flat on the object (both contact normals the pads'): their
+            # forces may act anywhere on their patches, so the test is whether the patches come
+            # within friction · opening of each other across the pads, not only their centroids
+            # (a thin object's patches overlap where their centroids can lie millimetres
+            # apart). The nearest pair becomes the contacts of the candidate chosen.
+            both_flat = np.all(np.abs(np.abs(nrm_G[..., 1]) - 1.0) < 1e-12, axis=1)
+            patch: list = [None] * good.size
+            for j in np.flatnonzero(~anti & both_flat) if config.patch_contacts else ():
+                patch[j] = (lgood[j][sel[j, 0]][:, [0, 2]], lgood[j][sel[j, 1]][:, [0, 2]])
+                anti[j] = _patches_within(*patch[j], 0.999 * config.friction * float(w[good[j]]))
+
+            def settle(j, patch=patch, cen_G=cen_G, good=good) -> int:
+                """Candidate j, its contacts the nearest pair when its patches made it antipodal."""
+                if patch[j] is not None:
+                    pair = _nearest_pair(*patch[j])
+                    for k in range(2):
+                        cen_G[j, k] = [pair[k][0], side[k] * 0.5 * float(w[good[j]]), pair[k][1]]
+                return j
+
             ny = (Nc @ R_all[good])[..., 1]  # (g, mc) the samples' normals along y of G
             mean_cos = (
                 side[None, :] * np.einsum("gkm,gm->gk", selw, ny) / np.maximum(sel.sum(axis=2), 1)
@@ -994,10 +1150,10 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
             cos_max = math.cos(math.atan(config.friction))
             flat = anti & np.all(mean_cos >= cos_max, axis=1)
             if flat.any():
-                j = int(np.flatnonzero(flat)[0])
+                j = settle(int(np.flatnonzero(flat)[0]))
                 return result(j, True, two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G))
             if anti.any() and edge_grasp is None:
-                j = int(np.flatnonzero(anti)[0])
+                j = settle(int(np.flatnonzero(anti)[0]))
                 edge_grasp = result(j, True, two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G))
             if fallback is None:
                 fallback = result(0, False, 0.0)
