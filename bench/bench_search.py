@@ -83,7 +83,8 @@ def after_scene(P, pivot, R_err):
 
 def pipeline_pass2(folder):
     """CPU time of Pass 2 per subtask in ``analyze`` (reorient = "estimate"): the first look
-    and, where 3DTM found the pose after the task, the second (``pipeline._regrasp``)."""
+    and, where 3DTM found the pose after the task and a tracker error explains it, the second
+    (``pipeline._regrasp``); over every grasp, and by the number of looks."""
     import collections
     import pathlib
 
@@ -112,6 +113,11 @@ def pipeline_pass2(folder):
     slow = sorted(per.items(), key=lambda kv: -kv[1])[:5]
     print("slowest: " + ", ".join(f"{k[0].name} {k[1]} {1000 * v:.0f} ms ({looks[k]} look(s))"
                                   for k, v in slow))  # fmt: skip
+    cs = np.array(list(per.values())) * 1000
+    if cs.size:
+        print(f"Pass 2 per grasp in the pipeline, 'estimate', every grasp ({cs.size} of"
+              f" {len(paths)} recordings): CPU median {np.median(cs):.1f} ms, p90"
+              f" {np.percentile(cs, 90):.1f} ms, max {cs.max():.1f} ms")  # fmt: skip
     for n in (1, 2):
         cs = np.array([v for key, v in per.items() if looks[key] == n]) * 1000
         if cs.size:

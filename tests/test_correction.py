@@ -15,6 +15,7 @@ from grasptrace.correction import (
     _Evidence,
     _Geometry,
     _palm_distances,
+    after_explained,
     estimate_correction,
     rotation_grid,
 )
@@ -333,6 +334,12 @@ def test_the_after_pose_fixes_the_error_the_contacts_cannot_see():
     np.testing.assert_allclose(ignored.R, blind.R, atol=1e-12)
     assert any("explains the pose after the task" in w for w in ignored.warnings)
     assert not any("explains the pose after" in w for w in seen.warnings)
+    # the gate alone says the same (the pipeline asks it before a second look, which would
+    # repeat the first): the same warning for the wrong pose, a fit for the right one
+    best, why = after_explained(wrong, pivot)
+    assert best is None and why in ignored.warnings
+    best, why = after_explained(ev, pivot)
+    assert why is None and np.degrees(np.linalg.norm(best + err)) < 1.0
 
 
 def test_after_evidence_validation():
@@ -392,3 +399,27 @@ def test_accept_that_takes_nothing_keeps_the_unconstrained_estimate():
     res = estimate_correction(seg, pivot, table, accept=lambda W, D: np.zeros(len(W), bool))
     np.testing.assert_allclose(res.R, free.R)
     assert any("none of the 64 corrections" in w for w in res.warnings)
+
+
+def test_the_pools_leave_the_distances_as_with_every_point():
+    # The pools keep, per segment, only the points that can be its nearest within the clip at
+    # some rotation of the batch: the distances must be those over every object point, for
+    # the coarse ball and for a refinement grid off the identity, on a hand curled around a
+    # box (segments touching, penetrating and far) and for a band wider than the clip.
+    from grasptrace.hand import GLOVE18_COLUMNS
+
+    glove = np.radians([40.0 if "mcp" in c or "pip" in c else 10.0 for c in GLOVE18_COLUMNS])
+    _, seg = segments_from_glove(glove[None], np.eye(4)[None], HandModel())
+    pivot = seg.palm[0].mean(axis=0) + np.array([0.0, 0.0, 0.03])
+    rng = np.random.default_rng(3)
+    centre = seg.palm[0].mean(axis=0) + np.array([0.02, 0.0, -0.03])
+    X = centre + rng.uniform(-0.05, 0.05, (3000, 3)) * [1.0, 1.0, 0.6]
+    geo = _Geometry(seg, pivot, X)
+    everything = [np.arange(len(X)) if geo.valid[s] else np.zeros(0, int) for s in range(16)]
+    for W in (rotation_grid(2.5, 15.0), rotation_grid(0.8, 3.6, centre=np.radians([3, -4, 2]))):
+        for clip in (0.007, 0.02):
+            pools = geo.pools(W, clip)
+            assert sum(len(p) for p in pools) < 0.5 * sum(len(p) for p in everything)
+            np.testing.assert_allclose(
+                geo.distances(W, pools, clip), geo.distances(W, everything, clip), atol=1e-12
+            )

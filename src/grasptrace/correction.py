@@ -68,7 +68,13 @@ from grasptrace.proximity import one_frame_inputs
 from grasptrace.reorientation import Reorientation
 from grasptrace.transforms import check_transform, invert_transform, make_transform
 
-__all__ = ["AfterEvidence", "CorrectionConfig", "estimate_correction", "rotation_grid"]
+__all__ = [
+    "AfterEvidence",
+    "CorrectionConfig",
+    "after_explained",
+    "estimate_correction",
+    "rotation_grid",
+]
 
 
 @dataclass(frozen=True)
@@ -358,19 +364,53 @@ class _Geometry:
         self.thick = np.concatenate([[self.h], radius])
 
     def pools(self, W: np.ndarray, band: float) -> list[np.ndarray]:
-        """Per segment, the object points that can lie within ``band`` of its surface at any
-        rotation of ``W`` (indices into the object points)."""
+        """Per segment, the object points that can be its nearest, within ``band`` of its
+        surface, at some rotation of ``W`` (indices into the object points).
+
+        A rigid motion that moves every vertex of a segment (a capsule's axis, the palm's
+        quadrilateral) by at most ``spread`` changes any point's distance to it by at most
+        ``spread``. So about the rotations' mean, a point farther than ``band + spread`` is
+        beyond ``band`` at every rotation, and one farther than the nearest point's distance
+        plus ``2 spread`` is never the nearest: neither changes :meth:`distances` (speed only).
+        """
         R = Rotation.from_rotvec(W).as_matrix()
-        centres = np.einsum("kij,sj->ksi", R, self.centre)  # (k, 16, 3)
+        R_mid = Rotation.from_rotvec(W.mean(axis=0)).as_matrix()
+        centres = np.transpose(R @ self.centre.T, (0, 2, 1))  # (k, 16, 3)
         mid = centres.mean(axis=0)
-        spread = np.max(np.linalg.norm(centres - mid, axis=2), axis=0)
-        r = band + self.half + self.thick + spread + 1e-9
-        return [
-            np.asarray(self.tree.query_ball_point(mid[s], r[s]), dtype=int)
-            if self.valid[s]
-            else np.zeros(0, int)
-            for s in range(16)
-        ]
+        ball = np.max(np.linalg.norm(centres - mid, axis=2), axis=0)
+        r = band + self.half + self.thick + ball + 1e-9
+        V = np.concatenate([self.palm, self.a, self.b]).T  # (3, 4 + 15 + 15) the vertices
+        move = np.linalg.norm(R @ V - R_mid @ V, axis=1).max(axis=0)
+        spread = np.concatenate([[move[:4].max()], np.maximum(move[4:19], move[19:])])
+        seg = np.flatnonzero(self.valid)
+        found = self.tree.query_ball_point(mid[seg], r[seg])  # one list per valid segment
+        sizes = np.array([len(f) for f in found], dtype=int)
+        idx = np.concatenate([np.asarray(f, dtype=int) for f in found]) if sizes.sum() else (
+            np.zeros(0, int))  # fmt: skip
+        owner = np.repeat(seg, sizes)  # the segment each found point belongs to
+        # each point's signed distance to its segment at the mean rotation
+        d = np.empty(idx.size)
+        P = self.X[idx]
+        palm = owner == 0
+        if palm.any():
+            d[palm] = _palm_distances(P[palm], (self.palm @ R_mid.T)[None], self.h)[:, 0]
+        bone = ~palm
+        if bone.any():
+            s = owner[bone] - 1
+            a, b = self.a[s] @ R_mid.T, self.b[s] @ R_mid.T
+            t = np.einsum("mi,mi->m", P[bone] - a, b - a)
+            dd = np.einsum("mi,mi->m", b - a, b - a)
+            t = np.clip(t / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            d[bone] = np.linalg.norm(P[bone] - a - t[:, None] * (b - a), axis=1) - self.radius[s]
+        nearest = np.full(16, np.inf)
+        np.minimum.at(nearest, owner, d)
+        limit = np.minimum(nearest + 2.0 * spread, band + spread) + 1e-9
+        keep = d <= limit[owner]
+        out = [np.zeros(0, int) for _ in range(16)]
+        for k, s in enumerate(seg):  # the valid segments' pools, in order
+            lo = sizes[:k].sum()
+            out[s] = idx[lo : lo + sizes[k]][keep[lo : lo + sizes[k]]]
+        return out
 
     def distances(self, W: np.ndarray, pools: list[np.ndarray], clip: float) -> np.ndarray:
         """(k, 16) least surface distances at the rotations ``W``, exact up to ``clip`` (m)
@@ -459,6 +499,42 @@ def _first_accepted(W: np.ndarray, D: np.ndarray, order: np.ndarray, accept, lim
     return None
 
 
+def after_explained(
+    after: AfterEvidence, pivot_W: np.ndarray, *, config: CorrectionConfig = CorrectionConfig()
+) -> tuple[np.ndarray | None, str | None]:
+    """Whether some tracker error within ``config.max_deg`` explains the pose after the task.
+
+    [ours] The estimate uses the pose after the task only where some correction predicts it
+    to within the noise scale ``after_scale``: otherwise something else moved the object (a
+    pose before or after found wrong, e.g. a near-symmetric object's half-turn; the fingers
+    moving the object in the hand; an error not held) and the term would mislead.
+
+    Parameters
+    ----------
+    after : AfterEvidence
+    pivot_W : (3,) float
+        The sensor at the grasp frame (the estimate's pivot), m.
+    config : CorrectionConfig
+        ``max_deg``, ``after_scale``.
+
+    Returns
+    -------
+    (best_W, None) or (None, warning)
+        The best-fitting correction on a 1° grid (rotation vector, rad) when it explains the
+        pose, else the warning the estimate gives when it drops the evidence.
+    """
+    fit_grid = rotation_grid(1.0, config.max_deg)
+    fit = after.rms(fit_grid, np.asarray(pivot_W, dtype=float))
+    best = float(fit.min())
+    if best > config.after_scale:
+        return None, (
+            f"no tracker error within {config.max_deg:g}° explains the pose after the task"
+            f" (best {best * 1e3:.1f} mm > {config.after_scale * 1e3:g} mm): not used as"
+            " evidence"
+        )
+    return fit_grid[int(np.argmin(fit))], None
+
+
 def estimate_correction(
     segments,
     pivot_W: np.ndarray,
@@ -540,19 +616,9 @@ def estimate_correction(
     if config.after_weight == 0:
         after = None  # the term is off: no gate, no second-look search either
     if after is not None:
-        # [ours] Used only where some tracker error within max_deg explains the pose after
-        # the task to within the noise scale s: otherwise something else moved it (a pose
-        # before or after found wrong, e.g. a near-symmetric object's half-turn; the fingers
-        # moving the object in the hand; an error not held) and the term would mislead.
-        fit_grid = rotation_grid(1.0, config.max_deg)
-        fit = after.rms(fit_grid, geo.pivot)
-        best, best_fit_w = float(fit.min()), fit_grid[int(np.argmin(fit))]
-        if best > config.after_scale:
-            warnings.append(
-                f"no tracker error within {config.max_deg:g}° explains the pose after the task"
-                f" (best {best * 1e3:.1f} mm > {config.after_scale * 1e3:g} mm): not used as"
-                " evidence"
-            )
+        best_fit_w, why = after_explained(after, geo.pivot, config=config)
+        if why is not None:
+            warnings.append(why)
             after = None
     evidence = _Evidence([geo, *hold_geos], w, config, after)
     if not geo.valid.any():

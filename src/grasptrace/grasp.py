@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from grasptrace.contacts import ContactWeb, contact_web
-from grasptrace.correction import AfterEvidence, estimate_correction
+from grasptrace.correction import AfterEvidence, after_explained, estimate_correction
 from grasptrace.errors import ConfigError
 from grasptrace.fingers import FingersConfig, VirtualFingers, virtual_fingers
 from grasptrace.friction import bears_weight
@@ -37,6 +37,7 @@ __all__ = [
     "hold_hands",
     "lifted_between",
     "after_evidence",
+    "after_unexplained",
 ]
 
 
@@ -492,3 +493,33 @@ def after_evidence(
         if first_look is None
         else Rotation.from_matrix(first_look.T_W_correction[:3, :3]).as_rotvec(),
     )
+
+
+def after_unexplained(
+    track: HandTrack,
+    k: int,
+    after: AfterEvidence,
+    *,
+    config: GraspConfig | None = None,
+    search: SearchConfig | None = None,
+) -> str | None:
+    """The warning the estimate gives when it drops the pose after the task as evidence at
+    grasp frame ``k`` (no tracker error explains it: :func:`grasptrace.correction.
+    after_explained`), or None when it would use it.
+
+    Pass 2 given an evidence it drops is Pass 2 without it, the first look again: the
+    pipeline asks this first and keeps the first look instead of repeating it.
+
+    Parameters
+    ----------
+    track : HandTrack
+    k : int
+        The grasp frame.
+    after : AfterEvidence
+    config, search : optional
+        ``average_s`` (the pivot is the sensor averaged as :func:`grasp_at_frame` averages
+        it), and the estimate's ``max_deg`` and ``after_scale``.
+    """
+    config, search = config or GraspConfig(), search or SearchConfig()
+    _, pivot = track.averaged_at(k, _average_half_window(track, config))
+    return after_explained(after, pivot, config=search.correction)[1]

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grasptrace.config import Config, load_config
-from grasptrace.grasp import after_evidence, grasp_at_frame
+from grasptrace.grasp import after_evidence, after_unexplained, grasp_at_frame
 from grasptrace.hand import SEGMENT_INDEX
 from grasptrace.io import Recording, load_recording
 from grasptrace.localization import (
@@ -103,11 +103,12 @@ def _up(scene) -> np.ndarray | None:
 
 def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Config, lap):
     """Pass 2 and 3 of a subtask again, the tracker-error estimate given the object's pose
-    after the task (:func:`grasptrace.grasp.after_evidence`): (result, warnings), or None
-    when there is no such pose or the object was not touched, held and put down. (Fingers
+    after the task (:func:`grasptrace.grasp.after_evidence`): (result, warnings, used), or
+    None when there is no such pose or the object was not touched, held and put down. (Fingers
     that moved the object in the hand make the arm's motion a wrong prediction: the estimate
-    then drops the evidence when no tracker error explains it; a symmetric object turned about
-    its axis, a cap screwed, costs nothing.)"""
+    then drops the evidence when no tracker error explains it, and Pass 2 would repeat the
+    first look: the first look is kept, with the warning, and ``used`` is False; a symmetric
+    object turned about its axis, a cap screwed, costs nothing.)"""
     g, loc = r.grasp, r.localization
     if (r.after is None or r.after.T_W_O is None or g is None or g.web is None
             or not loc.touched or st.release_index is None):  # fmt: skip
@@ -117,6 +118,13 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
         track, st.grasp_frame_index, st.release_index, model, loc.T_W_O, r.after.T_W_O,
         config=config.grasp, first_look=g.reorientation,
     )  # fmt: skip
+    why = after_unexplained(track, st.grasp_frame_index, evidence, config=config.grasp,
+                            search=config.search)  # fmt: skip
+    if why is not None:
+        # the estimate would drop the evidence and repeat the first look: keep the first
+        lap("grasp")
+        kept = dataclasses.replace(g, warnings=g.warnings + (why,))
+        return dataclasses.replace(r, grasp=kept), [why], False
     g = grasp_at_frame(
         track, st.grasp_frame_index, world_points(model, loc.T_W_O), end=st.release_index,
         touched=loc.touched, subject=f"subtask {st.index}", object_name=loc.name,
@@ -132,7 +140,7 @@ def _regrasp(st, r, track: HandTrack, scene, recording: Recording, config: Confi
         r, grasp=g, robot_grasps=robot, motion=motion, T_after_predicted=T_pred,
         track_error=error,
     )  # fmt: skip
-    return result, list(g.warnings) + w
+    return result, list(g.warnings) + w, True
 
 
 def analyze(recording: Recording, config: Config | None = None, progress=None) -> Analysis:
@@ -254,9 +262,11 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
         for i, (st, r) in enumerate(zip(seg.subtasks, results, strict=True)):
             again = _regrasp(st, r, track, scene, recording, config, lap)
             if again is not None:
-                results[i], w = again
+                results[i], w, used = again
                 warnings += [x for x in w if x not in warnings]  # the first look's are in
-                say(f"subtask {st.index}: grasp {results[i].grasp_id} with the pose after the task")
+                if used:
+                    say(f"subtask {st.index}: grasp {results[i].grasp_id} with the pose after"
+                        " the task")  # fmt: skip
 
     # ---- repetitive motion
     rep = None
