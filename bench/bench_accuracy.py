@@ -434,7 +434,9 @@ def method_config(method: str) -> Config:
     ``+afterX`` for the after-pose term's weight X (``estimate_after_weight``; ``+after0``
     without it), ``+ascaleX`` for its scale X mm (``estimate_after_scale``) and ``+liftX``
     for the lifted-object test's rise X cm (``GraspConfig.lift_min``; ``+lift0`` without
-    it), ``+retryX`` for the unnamed grasp's retry radius X cm (``+retry0`` without it)."""
+    it), ``+retryX`` for the unnamed grasp's retry radius X cm (``+retry0`` without it),
+    ``+unknown`` to keep an unmoved object's unnamed grasp ``unknown``
+    (``GraspConfig.unmoved_unknown_is_none`` False)."""
     name, *mods = method.split("+")
     base = Config()
     search, hold, grasp = {"reorient": name}, 0, {}
@@ -445,6 +447,8 @@ def method_config(method: str) -> Config:
             grasp["lift_min"] = float(m[4:]) * 1e-2
         elif m.startswith("retry"):
             grasp["retry_unknown_radius"] = float(m[5:]) * 1e-2
+        elif m == "unknown":
+            grasp["unmoved_unknown_is_none"] = False
         elif m.startswith("ascale"):
             search["estimate_after_scale"] = float(m[6:]) * 1e-3
         elif m.startswith("after"):

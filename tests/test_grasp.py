@@ -134,6 +134,21 @@ def test_a_lifted_object_is_held_by_contacts_that_can_bear_it():
     # not lifted (slid or turned on the table), or the paper's search: no such constraint
     paper = recognize_grasp(meas, pivot, obj, touched=True, lifted_up_W=up)
     assert not any("was lifted" in w for w in paper.warnings)
+    # Had the block not moved, the thumb alone on it would be no grasp (the hand reached for
+    # the block and did not take it), with the reason in the path and a warning; with the
+    # rule off, 'unknown' (analysis.md §4: some segment touches, no rule fits).
+    for search in (est, SearchConfig()):
+        still = recognize_grasp(meas, pivot, obj, touched=False, search=search)
+        kept = recognize_grasp(meas, pivot, obj, touched=False, search=search,
+                               config=GraspConfig(unmoved_unknown_is_none=False))  # fmt: skip
+        assert kept.id == "unknown" and kept.web.contacts
+        assert still.id == "none" and still.label.grasp_class is None
+        assert still.label.name == "no grasp"
+        assert "did not move with the hand" in still.label.path[-1]
+        assert any("did not move with the hand" in w for w in still.warnings)
+        assert still.label.path[:-1] == kept.label.path
+    # a moved object's unnamed grasp stays 'unknown' (a push)
+    assert recognize_grasp(meas, pivot, obj, touched=True, search=est).id == "unknown"
 
 
 def test_the_carried_cylinder_was_lifted(at_grasp):

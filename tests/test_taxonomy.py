@@ -187,11 +187,10 @@ T_ODD = make_transform(rot_z(2.1) @ rot_y(0.4) @ rot_x(-0.9), np.array([0.3, -1.
 
 
 def classify(seg, obj, config=None, tolerance=0.01):
-    # The pipeline's own chain, without the search (the hands here are placed exactly).
-    g = recognize_grasp(
-        seg, np.zeros(3), obj, config=GraspConfig(contact_tolerance=tolerance, reorient=False),
-        taxonomy=config or TaxonomyConfig(),
-    )  # fmt: skip
+    # The pipeline's own chain, without the search (the hands here are placed exactly), and
+    # analysis.md §4's labels as they are (an unmoved object's `unknown` stays `unknown`).
+    grasp = GraspConfig(contact_tolerance=tolerance, reorient=False, unmoved_unknown_is_none=False)
+    g = recognize_grasp(seg, np.zeros(3), obj, config=grasp, taxonomy=config or TaxonomyConfig())
     return g.label, g.web, g.fingers
 
 

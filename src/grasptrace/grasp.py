@@ -25,7 +25,7 @@ from grasptrace.proximity import segment_surface_distances
 from grasptrace.reorientation import Reorientation
 from grasptrace.search import SearchConfig, reorient
 from grasptrace.surface import OrientedPoints
-from grasptrace.taxonomy import GraspLabel, TaxonomyConfig, classify_grasp
+from grasptrace.taxonomy import LEAVES, GraspLabel, TaxonomyConfig, classify_grasp
 from grasptrace.track import HandTrack
 from grasptrace.transforms import invert_transform, make_transform
 
@@ -75,6 +75,14 @@ class GraspConfig:
         Friction coefficient of skin on the object for that test [ours: 1.0, the top of
         skin's 0.5-1 on common objects, so that only contacts no skin could hold with are
         refused; analysis.md §8's 0.5 is the robot's].
+    unmoved_unknown_is_none : bool
+        When the object did not move with the hand and the contacts fit no grasp rule
+        (``unknown``), the grasp is reported as ``none``, with the reason in its decision
+        path and a warning [ours: a grasp holds or moves its object; a hand whose object
+        stayed put and whose contacts make no grasp reached for it, hovered over it or
+        brushed it. The measured contacts of such a hand are the tracker's error: analysis.md
+        §4's "no segment touches" holds for the true hand and fails for the measured one
+        whenever the error brings it within the contact tolerance]. False keeps ``unknown``.
     hold_frames : int
         With ``SearchConfig.reorient = "estimate"``: finger configurations taken evenly inside
         the hold (between grasp and release, each averaged like the grasp frame) that the one
@@ -91,6 +99,7 @@ class GraspConfig:
     retry_unknown_radius: float = 0.02
     lift_min: float = 0.02
     hold_friction: float = 1.0
+    unmoved_unknown_is_none: bool = True
     hold_frames: int = 0
 
     def __post_init__(self) -> None:
@@ -245,6 +254,13 @@ def recognize_grasp(
             )
             warnings += list(again[0].warnings)
             reo, T_corr, seg_c, web, vf, label = again
+    if label.id == "unknown" and not touched and config.unmoved_unknown_is_none:
+        why = (f"{object_name!r} did not move with the hand and the contacts fit no grasp rule:"
+               " no grasp (GraspConfig.unmoved_unknown_is_none)")  # fmt: skip
+        name, grasp_class = LEAVES["none"]
+        label = dataclasses.replace(label, id="none", name=name, grasp_class=grasp_class,
+                                    path=label.path + (why,))  # fmt: skip
+        warnings.append(f"{subject}: {why}")
     return GraspRecognition(label, web, vf, reo, T_corr, pivot_W, seg_c, tuple(warnings))
 
 
