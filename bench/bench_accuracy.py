@@ -501,6 +501,12 @@ def main(argv=None) -> int:
         " may end in +holdN: GraspConfig.hold_frames = N)",
     )
     ap.add_argument(
+        "--other-method",
+        default=None,
+        help="the method (as in --reorient) of every suite but the leaf suite (default: the"
+        " configuration's default)",
+    )
+    ap.add_argument(
         "--no-margin-too",
         action="store_true",
         help="also run the leaf suite with margin 0 (grasps on thresholds)",
@@ -587,7 +593,8 @@ def main(argv=None) -> int:
                     by_method[method].append(cached_evaluate(path, cfg, args.tag + method))
                 results[group].append(by_method[methods[0]][-1])
             else:
-                results[group].append(cached_evaluate(path, Config(), args.tag + "reo"))
+                other = Config() if args.other_method is None else method_config(args.other_method)
+                results[group].append(cached_evaluate(path, other, args.tag + "reo"))
             if group == "leaves":  # what the search buys
                 no_reo = Config(grasp=GraspConfig(reorient=False))
                 results_noreo.append(cached_evaluate(path, no_reo, args.tag + "noreo"))

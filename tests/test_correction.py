@@ -141,9 +141,12 @@ def test_the_search_dispatches_to_the_estimate():
     )
     np.testing.assert_allclose(via_search.R, direct.R)
     assert via_search.candidate_index == -1
-    # the paper's search is still the default
-    assert SearchConfig().reorient == "paper"
-    assert reorient(meas, pivot, table).candidate_index >= 0
+    # the estimate is the default (BENCHMARKS.md, issue 16, seventh session); the paper's
+    # search stays available by name
+    assert SearchConfig().reorient == "estimate"
+    assert reorient(meas, pivot, table).candidate_index == -1
+    paper = SearchConfig(reorient="paper")
+    assert reorient(meas, pivot, table, paper).candidate_index >= 0
 
 
 def test_a_far_hand_is_not_moved():

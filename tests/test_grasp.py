@@ -132,12 +132,13 @@ def test_a_lifted_object_is_held_by_contacts_that_can_bear_it():
 
     assert residual(held) < 3.0 < 9.0 < residual(alone)  # 1.7 vs 11.5 degrees
     # not lifted (slid or turned on the table), or the paper's search: no such constraint
-    paper = recognize_grasp(meas, pivot, obj, touched=True, lifted_up_W=up)
+    paper_search = SearchConfig(reorient="paper")
+    paper = recognize_grasp(meas, pivot, obj, touched=True, lifted_up_W=up, search=paper_search)
     assert not any("was lifted" in w for w in paper.warnings)
     # Had the block not moved, the thumb alone on it would be no grasp (the hand reached for
     # the block and did not take it), with the reason in the path and a warning; with the
     # rule off, 'unknown' (analysis.md §4: some segment touches, no rule fits).
-    for search in (est, SearchConfig()):
+    for search in (est, paper_search):
         still = recognize_grasp(meas, pivot, obj, touched=False, search=search)
         kept = recognize_grasp(meas, pivot, obj, touched=False, search=search,
                                config=GraspConfig(unmoved_unknown_is_none=False))  # fmt: skip
@@ -176,7 +177,7 @@ def test_the_unnamed_grasp_retry_widens_what_each_method_reads():
     # both, so the estimate ran again unchanged)
     from grasptrace.grasp import _widened
 
-    paper = SearchConfig()
+    paper = SearchConfig(reorient="paper")
     est = dataclasses.replace(paper, reorient="estimate")
     assert _widened(paper, 0.02).cost_radius == 0.02
     wide = _widened(est, 0.02)

@@ -43,8 +43,9 @@ def test_the_cap_turned_on_its_jar_is_localized_on_the_jar(screw):
 
 def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_radius(tmp_path):
     # A hook whose fingers the tracker error put a few mm off: with a 3 mm cost radius the
-    # search leaves them off and the contacts fit no rule. The object moved with the hand, so
-    # it was held: the search is repeated at retry_unknown_radius and the hook is named.
+    # paper's search leaves them off and the contacts fit no rule. The object moved with the
+    # hand, so it was held: the search is repeated at retry_unknown_radius and the hook is
+    # named. (The estimate's retry: tests/test_grasp.py.)
     import dataclasses
 
     from grasptrace.config import Config
@@ -53,7 +54,7 @@ def test_an_unnamed_grasp_of_a_moved_object_is_searched_again_with_the_wider_rad
     simulate("grasp-nonvolar.composite.hook", out, seed=3, bias_deg=(3, 12), label_margin_m=0.003)
     rec = load_recording(out)
     base = Config()
-    narrow = dataclasses.replace(base.search, cost_radius=0.003)
+    narrow = dataclasses.replace(base.search, cost_radius=0.003, reorient="paper")
     no_retry = dataclasses.replace(base.grasp, retry_unknown_radius=0.0)
     off = dataclasses.replace(base, search=narrow, grasp=no_retry)
     (st,) = analyze(rec, off).subtasks

@@ -11,8 +11,21 @@ from grasptrace import hand
 from grasptrace.errors import ConfigError
 from grasptrace.proximity import segment_surface_distances
 from grasptrace.rotations import axis_angle_matrices, candidate_set
-from grasptrace.search import SearchConfig, _Pools, _Problem, reorient, reorient_brute_force
+from grasptrace.search import SearchConfig as _SearchConfig
+from grasptrace.search import _Pools, _Problem, reorient_brute_force
+from grasptrace.search import reorient as _reorient
 from grasptrace.transforms import make_transform, rotation_angle
+
+
+# This module tests the paper's search (reorient = "paper"; the default is the estimate).
+def SearchConfig(**kwargs) -> _SearchConfig:  # noqa: N802 (stands for the class)
+    return _SearchConfig(**{"reorient": "paper", **kwargs})
+
+
+def reorient(segments, pivot_W, object_points_W, config=None, touched=False, **kwargs):
+    return _reorient(segments, pivot_W, object_points_W, config or SearchConfig(), touched,
+                     **kwargs)  # fmt: skip
+
 
 GRASP = dict(thumb_rotate=70, thumb_mcp=25, thumb_ip=25, thumb_abduction=25,
              index_mcp=50, index_pip=70, middle_mcp=50, middle_pip=70,

@@ -134,9 +134,13 @@ class SearchConfig:
         Bound on the point-segment distances evaluated in one numpy batch (memory only; the
         result does not depend on it).
     reorient : str
-        The Pass-2 method: ``"paper"``, the spec's direct search over the 4,161 candidates
-        (this module), or ``"estimate"``, an estimate of the tracker's orientation error
-        (:mod:`grasptrace.correction`) [ours].
+        The Pass-2 method: ``"estimate"``, an estimate of the tracker's orientation error
+        (:mod:`grasptrace.correction`) [ours, the default], or ``"paper"``, the spec's
+        direct search over the 4,161 candidates (this module). The estimate became the
+        default when it was ahead on every fresh suite of the seventh session of issue 16
+        (BENCHMARKS.md): leaf 91.2 % against 86.0 % under the paper's penetrating tracker
+        error, 92.4 % against 88.5 % near metal, 95 % against 89 % on the mixed suite, the
+        paper's cylinder and stick alike, and the hand nearer its true orientation.
     estimate_prior_deg, estimate_max_deg, estimate_contact_radius, estimate_penetration_scale, \
 estimate_after_weight, estimate_after_scale
         With ``reorient = "estimate"``: the fields of
@@ -152,7 +156,7 @@ estimate_after_weight, estimate_after_scale
     squeeze_margin: float = 0.0005
     weights: tuple[float, ...] | None = None
     chunk_elements: int = 1_000_000
-    reorient: str = "paper"
+    reorient: str = "estimate"
     estimate_prior_deg: float = CorrectionConfig.prior_deg
     estimate_max_deg: float = CorrectionConfig.max_deg
     estimate_contact_radius: float = CorrectionConfig.contact_radius
