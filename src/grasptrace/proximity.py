@@ -429,7 +429,10 @@ def box_penetration_depths(
         Metres, >= 0 (0 when no point is inside the box).
     """
     q = _box_excess(points, R_X_B, centre_X, half_extents)
-    return np.maximum(-np.max(q, axis=-1).min(axis=-1), 0.0)
+    # the largest of the three excesses, elementwise (a reduction over a length-3 axis is
+    # several times slower; the robot's search calls this on every candidate's points)
+    worst = np.maximum(np.maximum(q[..., 0], q[..., 1]), q[..., 2])
+    return np.maximum(-worst.min(axis=-1), 0.0)
 
 
 def _box_excess(points, R_X_B, centre_X, half_extents) -> np.ndarray:

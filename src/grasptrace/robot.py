@@ -1076,7 +1076,8 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         # Only points inside the box around all grown boxes can penetrate one of them.
         lo_b = (cg - half_grown[None]).min(axis=1)
         hi_b = (cg + half_grown[None]).max(axis=1)
-        near_b = np.all((lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :]), axis=-1).any(0)
+        inb = (lg >= lo_b[:, None, :]) & (lg <= hi_b[:, None, :])
+        near_b = (inb[..., 0] & inb[..., 1] & inb[..., 2]).any(0)  # elementwise: faster
         pen = np.zeros(cs.size)
         if near_b.any():
             depth = box_penetration_depths(lg[:, None, near_b, :], None, cg,
