@@ -185,3 +185,29 @@ def test_the_unnamed_grasp_retry_widens_what_each_method_reads():
     assert wide.cost_radius == est.cost_radius
     assert _widened(paper, paper.cost_radius) is None
     assert _widened(est, est.estimate_contact_radius) is None
+
+
+def test_a_pose_after_no_tracker_error_explains_is_told_before_a_second_look(at_grasp):
+    # The pipeline asks after_unexplained before Pass 2's second look: with the cylinder's
+    # true pose after the task (the simulated person put it down where the truth says), some
+    # correction within max_deg explains it; found 10 cm off, none does, and the warning is
+    # the estimate's own when it drops the evidence.
+    from grasptrace.grasp import after_evidence, after_unexplained
+
+    track, k, obj, truth = at_grasp
+    end = int(np.argmin(np.abs(track.t - truth["release_time"])))
+    from grasptrace.surface import OrientedPoints
+
+    T_before = np.asarray(truth["T_world_object_before"])
+    R, t = T_before[:3, :3], T_before[:3, 3]  # the model back in its own frame
+    model = OrientedPoints((obj.points - t) @ R, obj.normals @ R, obj.spacing)
+    T_after = np.asarray(truth["T_world_object_after"])
+    good = after_evidence(track, k, end, model, T_before, T_after)
+    assert after_unexplained(track, k, good) is None
+    wrong = after_evidence(track, k, end, model, T_before,
+                           make_transform(np.eye(3), [0.1, 0.0, 0.0]) @ T_after)  # fmt: skip
+    why = after_unexplained(track, k, wrong)
+    assert why is not None and "explains the pose after the task" in why
+    est = SearchConfig(reorient="estimate")
+    g = grasp_at_frame(track, k, obj, end=end, touched=True, search=est, after=wrong)
+    assert why in g.warnings
