@@ -343,6 +343,11 @@ def test_the_after_pose_fixes_the_error_the_contacts_cannot_see():
     assert best is None and why in ignored.warnings
     best, why = after_explained(ev, pivot)
     assert why is None and np.degrees(np.linalg.norm(best + err)) < 1.0
+    # asked again about the same evidence and pivot (each estimate of a look asks), the
+    # answer is the one kept, read-only; another pivot is asked anew
+    assert after_explained(ev, pivot) is after_explained(ev, pivot)
+    assert not after_explained(ev, pivot)[0].flags.writeable
+    assert after_explained(ev, pivot + 0.01) is not after_explained(ev, pivot)
 
 
 def test_after_evidence_validation():

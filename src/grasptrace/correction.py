@@ -64,7 +64,7 @@ from scipy.spatial.transform import Rotation
 
 from grasptrace import hand
 from grasptrace.errors import ConfigError
-from grasptrace.proximity import one_frame_inputs
+from grasptrace.proximity import one_frame_inputs, point_segment_closest
 from grasptrace.reorientation import Reorientation
 from grasptrace.transforms import check_transform, invert_transform, make_transform
 
@@ -397,19 +397,16 @@ class _Geometry:
         bone = ~palm
         if bone.any():
             s = owner[bone] - 1
-            a, b = self.a[s] @ R_mid.T, self.b[s] @ R_mid.T
-            t = np.einsum("mi,mi->m", P[bone] - a, b - a)
-            dd = np.einsum("mi,mi->m", b - a, b - a)
-            t = np.clip(t / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            d[bone] = np.linalg.norm(P[bone] - a - t[:, None] * (b - a), axis=1) - self.radius[s]
+            q = point_segment_closest(P[bone], self.a[s] @ R_mid.T, self.b[s] @ R_mid.T)
+            d[bone] = np.linalg.norm(P[bone] - q, axis=1) - self.radius[s]
         nearest = np.full(16, np.inf)
         np.minimum.at(nearest, owner, d)
         limit = np.minimum(nearest + 2.0 * spread, band + spread) + 1e-9
         keep = d <= limit[owner]
         out = [np.zeros(0, int) for _ in range(16)]
-        for k, s in enumerate(seg):  # the valid segments' pools, in order
-            lo = sizes[:k].sum()
-            out[s] = idx[lo : lo + sizes[k]][keep[lo : lo + sizes[k]]]
+        cuts = np.cumsum(sizes)[:-1]
+        for s, i, k in zip(seg, np.split(idx, cuts), np.split(keep, cuts), strict=True):
+            out[s] = i[k]
         return out
 
     def distances(self, W: np.ndarray, pools: list[np.ndarray], clip: float) -> np.ndarray:
@@ -523,16 +520,23 @@ def after_explained(
         The best-fitting correction on a 1° grid (rotation vector, rad) when it explains the
         pose, else the warning the estimate gives when it drops the evidence.
     """
-    fit_grid = rotation_grid(1.0, config.max_deg)
-    fit = after.rms(fit_grid, np.asarray(pivot_W, dtype=float))
-    best = float(fit.min())
-    if best > config.after_scale:
-        return None, (
+    pivot = np.asarray(pivot_W, dtype=float)
+    # The pipeline asks before a second look and each of that look's estimates asks again:
+    # the answer is kept with the evidence (it is immutable), per pivot and grid.
+    cache = after.__dict__.setdefault("_explained", {})
+    key = (pivot.tobytes(), config.max_deg, config.after_scale)
+    if key not in cache:
+        fit_grid = rotation_grid(1.0, config.max_deg)
+        fit = after.rms(fit_grid, pivot)
+        best = float(fit.min())
+        cache[key] = (None, (
             f"no tracker error within {config.max_deg:g}° explains the pose after the task"
             f" (best {best * 1e3:.1f} mm > {config.after_scale * 1e3:g} mm): not used as"
             " evidence"
-        )
-    return fit_grid[int(np.argmin(fit))], None
+        )) if best > config.after_scale else (fit_grid[int(np.argmin(fit))], None)  # fmt: skip
+        if cache[key][0] is not None:
+            cache[key][0].flags.writeable = False
+    return cache[key]
 
 
 def estimate_correction(
