@@ -23,6 +23,7 @@ from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.fingers import FingersConfig
 from grasptrace.grasp import GraspConfig
 from grasptrace.localization import LocalizationConfig
+from grasptrace.moves import MovesConfig
 from grasptrace.profiles import ProfilesConfig
 from grasptrace.registration import RegistrationConfig
 from grasptrace.repetition import RepetitionConfig
@@ -40,6 +41,7 @@ class Config:
 
     profiles: ProfilesConfig = field(default_factory=ProfilesConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    moves: MovesConfig = field(default_factory=MovesConfig)
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)

@@ -32,12 +32,13 @@ from grasptrace.localization import (
     world_points,
 )
 from grasptrace.motion import object_motion, propagate_correction
+from grasptrace.moves import scene_moves
 from grasptrace.output import atomic_output_dir
 from grasptrace.profiles import compute_profiles, savgol_window
 from grasptrace.progress import Progress
 from grasptrace.repetition import detect_repetition
 from grasptrace.robot import robot_grasps
-from grasptrace.segmentation import segment
+from grasptrace.segmentation import add_subtasks, segment
 from grasptrace.task import Analysis, SubtaskResult
 from grasptrace.track import HandTrack, hand_track
 from grasptrace.transforms import invert_transform
@@ -177,12 +178,22 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
     profiles = compute_profiles(track.t, track.tips_W, origin, config.profiles)
     warnings += profiles.warnings
     seg = segment(profiles, config.segmentation)
+    at = slice(len(warnings), len(warnings) + len(seg.warnings))  # replaced if renumbered
     warnings += seg.warnings
     lap("segmentation")
     say(f"pass 1: {seg.n} subtask(s) found")
-    scene = table_scene(recording, seg.n, config=config.localization)
+    # The scene is read even without a grasp found: it may show an object the hand moved.
+    scene = table_scene(recording, max(seg.n, int(config.moves.enabled)),
+                        config=config.localization)  # fmt: skip
     warnings += scene.warnings
     lap("localization")
+    moves, w = scene_moves(profiles, track.tips_W, seg, scene.regions, scene.plane,
+                           config=config.moves)  # fmt: skip
+    if moves:
+        seg = add_subtasks(profiles, seg, moves, config=config.segmentation, warnings=w)
+        warnings[at] = seg.warnings
+        say(f"pass 1: {len(moves)} more subtask(s) from objects the range images show moved")
+    lap("segmentation")
 
     results: list[SubtaskResult] = []
     used_regions: set[int] = set()

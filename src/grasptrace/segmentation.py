@@ -72,6 +72,7 @@ given, from the area rate.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,6 +88,8 @@ __all__ = [
     "Segmentation",
     "segment",
     "segment_arrays",
+    "add_subtasks",
+    "true_runs",
 ]
 
 
@@ -363,8 +366,9 @@ class Segmentation:
         return len(self.subtasks)
 
 
-def _runs(mask: np.ndarray, merge_gap: int) -> np.ndarray:
-    """Start/end (inclusive) indices of True runs, merging runs separated by < merge_gap."""
+def true_runs(mask: np.ndarray, merge_gap: int) -> np.ndarray:
+    """Start/end (inclusive) indices of True runs, (m, 2) int, merging runs separated by
+    fewer than ``merge_gap`` False frames."""
     m = np.concatenate(([False], mask, [False]))
     d = np.diff(m.astype(np.int8))
     starts = np.flatnonzero(d == 1)
@@ -407,8 +411,8 @@ class _Signals:
         self.finger_motion = finger_motion
         gap = max(int(round(cfg.run_merge_gap_s / dt)), 1)
         la = np.log(self.area)
-        close = _runs(self.r < -cfg.run_rate_threshold, gap)
-        open_ = _runs(self.r > cfg.run_rate_threshold, gap)
+        close = true_runs(self.r < -cfg.run_rate_threshold, gap)
+        open_ = true_runs(self.r > cfg.run_rate_threshold, gap)
         if close.size:
             close = close[(la[close[:, 0]] - la[close[:, 1]]) >= cfg.min_run_change]
         if open_.size:
@@ -916,16 +920,28 @@ def segment_arrays(
         warnings.append(
             "no grasp found: the fingers never closed on an object while the hand stopped"
         )
-    subtasks = []
     for k, (g, r) in enumerate(merged):
-        start = t[0] if k == 0 else t[merged[k - 1][1]]
-        last = k == len(merged) - 1
         if r is None:
             warnings.append(
                 f"subtask {k}: the recording ends with the object still held (grasp at "
                 f"{t[g]:.2f} s); no release"
             )
-        subtasks.append(
+    return Segmentation(
+        subtasks=_subtasks(sig, merged),
+        episode_indices=sig.episodes.astype(int),
+        area_smoothed=sig.area,
+        warnings=tuple(warnings),
+    )
+
+
+def _subtasks(sig: _Signals, pairs) -> tuple[Subtask, ...]:
+    """The subtasks of (grasp, release) frame pairs in time order, their phases between."""
+    t = sig.t
+    out = []
+    for k, (g, r) in enumerate(pairs):
+        start = t[0] if k == 0 else t[pairs[k - 1][1]]
+        last = k == len(pairs) - 1
+        out.append(
             Subtask(
                 index=k,
                 grasp_index=int(g),
@@ -938,12 +954,7 @@ def segment_arrays(
                 grasp_frame_index=_grasp_frame(sig, int(g), r),
             )
         )
-    return Segmentation(
-        subtasks=tuple(subtasks),
-        episode_indices=sig.episodes.astype(int),
-        area_smoothed=sig.area,
-        warnings=tuple(warnings),
-    )
+    return tuple(out)
 
 
 def segment(profiles: Profiles, config: SegmentationConfig = SegmentationConfig()) -> Segmentation:
@@ -969,4 +980,74 @@ def segment(profiles: Profiles, config: SegmentationConfig = SegmentationConfig(
         episode_indices=seg.episode_indices,
         area_smoothed=seg.area_smoothed,
         warnings=tuple(profiles.warnings) + seg.warnings,
+    )
+
+
+def add_subtasks(
+    profiles: Profiles,
+    seg: Segmentation,
+    pairs,
+    *,
+    config: SegmentationConfig = SegmentationConfig(),
+    warnings: tuple[str, ...] = (),
+) -> Segmentation:
+    """``seg`` with more subtasks, given as (grasp, release) frames, numbered in time order.
+
+    Parameters
+    ----------
+    profiles : Profiles
+        The profiles ``seg`` was found on.
+    seg : Segmentation
+    pairs : sequence of (int, int)
+        Grasp and release frames of the subtasks to add (e.g. the moves the range images
+        show, :func:`grasptrace.moves.scene_moves`); none may overlap a subtask of ``seg``.
+    config : SegmentationConfig
+        As for ``seg`` (the grasp frame's rule).
+    warnings : tuple of str
+        Appended to ``seg``'s.
+
+    Returns
+    -------
+    Segmentation
+
+    Raises
+    ------
+    SegmentationError
+        On frames outside the timeline, a release before its grasp or an overlap.
+    """
+    t = np.asarray(profiles.t, dtype=float)
+    n = t.size
+    old = [(s.grasp_index, s.release_index) for s in seg.subtasks]
+    new = [(int(g), int(r)) for g, r in pairs]
+    for g, r in new:
+        if not 0 <= g <= r < n:
+            raise SegmentationError(
+                f"add_subtasks: expected 0 <= grasp <= release < {n}, found ({g}, {r})"
+            )
+        for g2, r2 in old:
+            if g <= (n - 1 if r2 is None else r2) and g2 <= r:
+                raise SegmentationError(
+                    f"add_subtasks: ({g}, {r}) overlaps the subtask at frames ({g2}, {r2})"
+                )
+    if not new:
+        return seg
+    merged = sorted(old + new, key=lambda p: p[0])
+    for (g1, r1), (g2, _) in zip(merged, merged[1:], strict=False):
+        if r1 is None or r1 >= g2:
+            raise SegmentationError(f"add_subtasks: subtasks at frames {g1} and {g2} overlap")
+    dt = check_uniform_timeline(t)
+    sig = _Signals(t, np.asarray(profiles.area, dtype=float), profiles.speed,
+                   profiles.finger_motion, config, dt)  # fmt: skip
+    # The segmentation's own warnings name its subtasks by number: renumber them.
+    number = {k: merged.index(p) for k, p in enumerate(old)}
+
+    def renumbered(w: str) -> str:
+        m = re.match(r"subtask (\d+):", w)
+        return w if m is None else f"subtask {number[int(m.group(1))]}:{w[m.end() :]}"
+
+    return Segmentation(
+        subtasks=_subtasks(sig, merged),
+        episode_indices=seg.episode_indices,
+        area_smoothed=seg.area_smoothed,
+        warnings=tuple(renumbered(w) for w in seg.warnings) + tuple(warnings),
     )
