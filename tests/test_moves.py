@@ -15,8 +15,10 @@ from grasptrace.io import load_recording
 from grasptrace.moves import MovesConfig, scene_moves
 from grasptrace.pipeline import analyze
 from grasptrace.profiles import ProfilesConfig, compute_profiles
+from grasptrace.schema import validate_task
 from grasptrace.segmentation import SegmentationError, add_subtasks, segment
 from grasptrace.simulate import simulate
+from grasptrace.task import task_document
 
 RATE = 100.0
 # Fingertips about the hand's point (thumb, index, middle, ring, little), m: the index tip
@@ -86,6 +88,7 @@ def test_a_push_no_finger_shows_becomes_a_subtask_from_arrival_to_departure():
     assert (st.grasp_index, st.release_index) == (g, r)
     assert st.pregrasp == (prof.t[0], prof.t[g]) and st.depart == (prof.t[r], prof.t[-1])
     assert g <= st.grasp_frame_index <= r
+    assert st.found_by == "scene"
     assert out.warnings[-1] == warnings[0]
 
 
@@ -121,6 +124,7 @@ def test_add_subtasks_orders_numbers_and_refuses_overlaps():
     out = add_subtasks(prof, seg, [(arrive + 200, leave + 200), (10, 50)])
     assert [s.index for s in out.subtasks] == [0, 1]
     assert [s.grasp_index for s in out.subtasks] == [10, arrive + 200]
+    assert [s.found_by for s in out.subtasks] == ["scene", "scene"]
     assert out.subtasks[1].pregrasp == (prof.t[50], prof.t[arrive + 200])
     assert out.subtasks[0].depart is None and out.subtasks[1].depart is not None
     with pytest.raises(SegmentationError, match="overlaps"):
@@ -165,3 +169,7 @@ def test_a_simulated_push_the_fingers_do_not_show_is_found(tmp_path):
     assert abs(st.release_time - truth["release_time"]) < 0.5
     assert st.localization is not None and st.localization.name == "box"
     assert any("no grasp found explains it" in w for w in an.warnings)
+    assert st.found_by == "scene"
+    doc = task_document(an)
+    assert doc["subtasks"][0]["found_by"] == "scene"
+    validate_task(doc)

@@ -245,6 +245,7 @@ def analyze(recording: Recording, config: Config | None = None, progress=None) -
                 T_after_predicted=T_pred,
                 track_error=error,
                 robot_grasps=robot,
+                found_by=st.found_by,
             )
         )
         warnings += sw

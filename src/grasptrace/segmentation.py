@@ -328,6 +328,10 @@ class Subtask:
         (t0, t1), s: after the last release; None for other subtasks or when still held.
     grasp_frame_index : int
         The frame used by Pass 2 (least finger motion shortly after the grasp).
+    found_by : {"fingers", "scene"}
+        What showed the subtask: the fingers closing and opening (the rules here), or the
+        range images showing an object moved that no grasp found explains
+        (:func:`add_subtasks`, :mod:`grasptrace.moves`).
     """
 
     index: int
@@ -339,6 +343,7 @@ class Subtask:
     manipulation: tuple[float, float]
     depart: tuple[float, float] | None
     grasp_frame_index: int
+    found_by: str = "fingers"
 
 
 @dataclass(frozen=True)
@@ -934,8 +939,9 @@ def segment_arrays(
     )
 
 
-def _subtasks(sig: _Signals, pairs) -> tuple[Subtask, ...]:
-    """The subtasks of (grasp, release) frame pairs in time order, their phases between."""
+def _subtasks(sig: _Signals, pairs, scene: frozenset = frozenset()) -> tuple[Subtask, ...]:
+    """The subtasks of (grasp, release) frame pairs in time order, their phases between;
+    those whose grasp frame is in ``scene`` were found by the scene."""
     t = sig.t
     out = []
     for k, (g, r) in enumerate(pairs):
@@ -952,6 +958,7 @@ def _subtasks(sig: _Signals, pairs) -> tuple[Subtask, ...]:
                 manipulation=(float(t[g]), float(t[-1] if r is None else t[r])),
                 depart=(float(t[r]), float(t[-1])) if (last and r is not None) else None,
                 grasp_frame_index=_grasp_frame(sig, int(g), r),
+                found_by="scene" if g in scene else "fingers",
             )
         )
     return tuple(out)
@@ -1046,7 +1053,7 @@ def add_subtasks(
         return w if m is None else f"subtask {number[int(m.group(1))]}:{w[m.end() :]}"
 
     return Segmentation(
-        subtasks=_subtasks(sig, merged),
+        subtasks=_subtasks(sig, merged, frozenset(g for g, _ in new)),
         episode_indices=seg.episode_indices,
         area_smoothed=seg.area_smoothed,
         warnings=tuple(renumbered(w) for w in seg.warnings) + tuple(warnings),

@@ -73,6 +73,8 @@ class SubtaskResult:
     track_error : TrackComparison or None
     robot_grasps : tuple of RobotGrasp or RobotGraspFailure
         One per gripper (analysis.md §8), when the hand was at the object.
+    found_by : {"fingers", "scene"}
+        What showed the subtask (:class:`grasptrace.segmentation.Subtask`).
     """
 
     index: int
@@ -88,6 +90,7 @@ class SubtaskResult:
     repetitive: tuple[RepetitiveInterval, ...] = ()
     track_error: TrackComparison | None = None
     robot_grasps: tuple = ()
+    found_by: str = "fingers"
 
     @property
     def object_name(self) -> str | None:
@@ -298,6 +301,7 @@ def task_document(analysis: Analysis) -> dict:
                 "grasp_time": _num(r.grasp_time),
                 "release_time": _num(r.release_time),
                 "grasp_frame_time": _num(rec.t[r.grasp_frame]),
+                "found_by": r.found_by,
                 "object": obj,
                 "grasp": grasp_block(r.grasp),
                 "motion": motion,

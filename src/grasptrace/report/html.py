@@ -163,7 +163,8 @@ def _summary_table(task: dict) -> str:
         )
         rows.append(
             [
-                str(st.get("index")),
+                str(st.get("index"))
+                + ("<br><small>from the scene</small>" if st.get("found_by") == "scene" else ""),
                 _num(st.get("grasp_time")),
                 _num(st.get("release_time")),
                 " / ".join(_num(_duration(ph.get(k)), digits=1) for k in PHASES),
