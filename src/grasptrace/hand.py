@@ -428,7 +428,6 @@ def _pad_from_geometry(kp: np.ndarray, T_X_Hs: np.ndarray, bone: np.ndarray) -> 
     orthogonal to the bone (exact with no splay and palm arch). Thumb: toward the palm centre,
     made orthogonal to the bone.
     """
-    n = kp.shape[0]
     u = _unit(bone)
     y = np.repeat(T_X_Hs[:, None, :3, 1], 15, axis=1)
     axis = y - np.sum(y * u, axis=-1, keepdims=True) * u
@@ -438,7 +437,13 @@ def _pad_from_geometry(kp: np.ndarray, T_X_Hs: np.ndarray, bone: np.ndarray) -> 
         curled = np.linalg.norm(c, axis=-1) > np.sin(np.deg2rad(10.0))
         axis[curled, prox : dist + 1] = c[curled, None, :]
     pad = -np.cross(u, _unit(axis))
-    palm_centre = np.nanmean(kp[:, [0, 5, 9, 13, 17]], axis=1) if n else np.zeros((0, 3))
+    # The mean of the palm's measured keypoints; NaN (an invalid frame) where none was
+    # measured, without numpy's warning for an empty mean.
+    palm = kp[:, [0, 5, 9, 13, 17]]
+    seen = np.isfinite(palm).all(axis=-1)
+    count = seen.sum(axis=1)
+    palm_centre = np.where(seen[..., None], palm, 0.0).sum(axis=1) / np.maximum(count, 1)[:, None]
+    palm_centre[count == 0] = np.nan
     mid = 0.5 * (kp[:, CAPSULE_KEYPOINTS[:3, 0]] + kp[:, CAPSULE_KEYPOINTS[:3, 1]])
     thumb = palm_centre[:, None, :] - mid
     pad[:, :3] = thumb - np.sum(thumb * u[:, :3], axis=-1, keepdims=True) * u[:, :3]
