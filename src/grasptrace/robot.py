@@ -1132,9 +1132,18 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
             # apart). The nearest pair becomes the contacts of the candidate chosen.
             both_flat = np.all(np.abs(np.abs(nrm_G[..., 1]) - 1.0) < 1e-12, axis=1)
             patch: list = [None] * good.size
-            for j in np.flatnonzero(~anti & both_flat) if config.patch_contacts else ():
-                patch[j] = (lgood[j][sel[j, 0]][:, [0, 2]], lgood[j][sel[j, 1]][:, [0, 2]])
-                anti[j] = _patches_within(*patch[j], 0.999 * config.friction * float(w[good[j]]))
+            tested = np.zeros(good.size, dtype=bool)
+
+            def antipodal_at(j, anti=anti, patch=patch, tested=tested, good=good, lgood=lgood,
+                             sel=sel, both_flat=both_flat) -> bool:  # fmt: skip
+                """Candidate j antipodal, its patches tested (once, only when asked: the search
+                wants the first antipodal candidate, not all of them) when its centroids fail."""
+                if not anti[j] and both_flat[j] and config.patch_contacts and not tested[j]:
+                    tested[j] = True
+                    patch[j] = (lgood[j][sel[j, 0]][:, [0, 2]], lgood[j][sel[j, 1]][:, [0, 2]])
+                    limit = 0.999 * config.friction * float(w[good[j]])
+                    anti[j] = _patches_within(*patch[j], limit)
+                return bool(anti[j])
 
             def settle(j, patch=patch, cen_G=cen_G, good=good) -> int:
                 """Candidate j, its contacts the nearest pair when its patches made it antipodal."""
@@ -1149,13 +1158,17 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
                 side[None, :] * np.einsum("gkm,gm->gk", selw, ny) / np.maximum(sel.sum(axis=2), 1)
             )
             cos_max = math.cos(math.atan(config.friction))
-            flat = anti & np.all(mean_cos >= cos_max, axis=1)
-            if flat.any():
-                j = settle(int(np.flatnonzero(flat)[0]))
+            face = np.all(mean_cos >= cos_max, axis=1)
+            j = next((int(j) for j in np.flatnonzero(face) if antipodal_at(j)), None)
+            if j is not None:
+                j = settle(j)
                 return result(j, True, two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G))
-            if anti.any() and edge_grasp is None:
-                j = settle(int(np.flatnonzero(anti)[0]))
-                edge_grasp = result(j, True, two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G))
+            if edge_grasp is None:
+                j = next((j for j in range(good.size) if antipodal_at(j)), None)
+                if j is not None:
+                    j = settle(j)
+                    eps = two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G)
+                    edge_grasp = result(j, True, eps)
             if fallback is None:
                 fallback = result(0, False, 0.0)
             continue
