@@ -78,6 +78,7 @@ def _robot(st, track: HandTrack, g, loc, scene, config: Config) -> tuple:
             scene.plane,
             config=config.robot,
             approach_W=palm_normal if np.isfinite(palm_normal).all() else None,
+            pose_confirmed=loc.converged,
         )  # fmt: skip
     )
 

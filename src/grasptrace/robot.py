@@ -37,6 +37,7 @@ non-collinear contacts with friction need no twist resistance).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -485,6 +486,12 @@ class RobotConfig:
         symmetry off aside)]. The pads stand this far off the localized surface before they
         close, the palm and the pads' sides keep this far from it; the face gaps include it,
         and the opening is the object's width plus twice this.
+    unconfirmed_clearance : float
+        The clearance when the object's pose was not confirmed by the range data (3DTM did
+        not converge and a resting pose was kept: a key seen edge-on), m [ours: 3 mm; such
+        poses lay 1-3 mm off on the development suites, and a gripper planned 1 mm off them
+        entered the true key by up to 2.8 mm]. The face gaps are judged without the extra
+        (the pads close across it).
     edge_ring : float
         How far around a pad's stopping point the object's surface is looked at to tell a
         pad's face resting on the object (the surface falls away there: the contact normal is
@@ -518,13 +525,15 @@ class RobotConfig:
     squeeze_deg: float = 20.0
     max_quality_trials: int = 3
     clearance: float = 0.001
+    unconfirmed_clearance: float = 0.003
     edge_ring: float = 2.0
     chunk: int = 12
     patch_contacts: bool = True
 
     def __post_init__(self) -> None:
         for name in ("friction", "max_penetration", "max_face_gap", "min_patch_half",
-                     "patch_band", "clearance", "edge_ring", "opposed_normals_deg",
+                     "patch_band", "clearance", "unconfirmed_clearance", "edge_ring",
+                     "opposed_normals_deg",
                      "squeeze_deg"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -924,7 +933,7 @@ def _contact_normals(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n,
 
 
 def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, table_plane,
-              config: RobotConfig):  # fmt: skip
+              config: RobotConfig, extra: float = 0.0):  # fmt: skip
     """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure.
 
     Candidates (closing-axis tilt, rotation about it, back-off) are taken in order of least
@@ -938,7 +947,8 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     localization error]: the grown pads close until they meet the localized object, so the
     real pad faces stand ``clearance`` off it (the opening is the object's width plus twice
     the clearance, and each face gap includes it), and no localized object point may lie
-    more than ``max_penetration`` inside a grown pad or the grown palm.
+    more than ``max_penetration`` inside a grown pad or the grown palm. ``extra`` of the
+    clearance (an unconfirmed pose's) does not count in the face gaps.
     """
     P_all = np.asarray(model.points, dtype=float)
     N_all = np.asarray(model.normals, dtype=float)
@@ -1033,7 +1043,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         table_clear[idx] = table_plane.heights(corners_W).min(axis=(1, 2))
     else:
         table_clear = np.full(AX.size, np.inf)
-    worst_gap = np.where(fits, gaps.max(axis=1) + clr, np.inf)
+    worst_gap = np.where(fits, gaps.max(axis=1) + clr - extra, np.inf)
     ok_table = fits & (table_clear >= 0.0)
     ok_gap = fits & (worst_gap <= config.max_face_gap)
     stats.update(clear_max=float(table_clear[idx].max()), gap_min=float(worst_gap[idx].min()),
@@ -1265,6 +1275,7 @@ def robot_grasps(label, web: ContactWeb, fingers: VirtualFingers, model: Oriente
                  T_W_O: np.ndarray, table_plane=None, *,
                  grippers: tuple[str, ...] = ("parallel_jaw", "three_finger"),
                  approach_W: np.ndarray | None = None,
+                 pose_confirmed: bool = True,
                  config: RobotConfig | None = None):  # fmt: skip
     """Robot grasps mapped from the human grasp (analysis.md §8), one per gripper.
 
@@ -1287,6 +1298,9 @@ def robot_grasps(label, web: ContactWeb, fingers: VirtualFingers, model: Oriente
     approach_W : (3,) float, optional
         The palm's normal (the direction the hand came from, pointing into the palm's face),
         world frame. Default: from above, with a warning.
+    pose_confirmed : bool
+        Whether the range data confirmed ``T_W_O`` (3DTM converged, or a pose track); if
+        not, the gripper is planned ``config.unconfirmed_clearance`` off the object.
     config : RobotConfig, optional
 
     Returns
@@ -1308,7 +1322,14 @@ def robot_grasps(label, web: ContactWeb, fingers: VirtualFingers, model: Oriente
                            table_plane, config)  # fmt: skip
     if isinstance(frame, str):
         return tuple(RobotGraspFailure(g, frame) for g in grippers)
-    return tuple(_make_one(GRIPPERS[g], frame, model, T_W_O, table_plane, config)
+    extra = 0.0
+    if not pose_confirmed and config.unconfirmed_clearance > config.clearance:
+        extra = config.unconfirmed_clearance - config.clearance
+        config = dataclasses.replace(config, clearance=config.unconfirmed_clearance)
+        frame = dataclasses.replace(frame, warnings=frame.warnings + (
+            f"the object's pose was not confirmed by the range data: the gripper is planned "
+            f"{config.clearance * 1000:.1f} mm off it",))  # fmt: skip
+    return tuple(_make_one(GRIPPERS[g], frame, model, T_W_O, table_plane, config, extra)
                  for g in grippers)  # fmt: skip
 
 
