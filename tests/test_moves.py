@@ -18,7 +18,7 @@ from grasptrace.profiles import ProfilesConfig, compute_profiles
 from grasptrace.schema import validate_task
 from grasptrace.segmentation import SegmentationError, add_subtasks, segment
 from grasptrace.simulate import simulate
-from grasptrace.task import task_document
+from grasptrace.task import human_summary, task_document
 
 RATE = 100.0
 # Fingertips about the hand's point (thumb, index, middle, ring, little), m: the index tip
@@ -173,3 +173,4 @@ def test_a_simulated_push_the_fingers_do_not_show_is_found(tmp_path):
     doc = task_document(an)
     assert doc["subtasks"][0]["found_by"] == "scene"
     validate_task(doc)
+    assert "from the range images" in human_summary(an, tmp_path / "out")

@@ -385,7 +385,9 @@ def human_summary(analysis, out: pathlib.Path) -> str:
     lines = [f"{rec.path}: {len(analysis.subtasks)} subtask(s) in {rec.duration:.1f} s"]
     for r in analysis.subtasks:
         rel = "held at the end" if r.release_time is None else f"released {r.release_time:.2f} s"
-        lines.append(f"  subtask {r.index}: grasp {r.grasp_time:.2f} s, {rel}")
+        scene = " (no grasp the fingers showed: from the range images)" if (
+            r.found_by == "scene") else ""  # fmt: skip
+        lines.append(f"  subtask {r.index}: grasp {r.grasp_time:.2f} s, {rel}{scene}")
         name = "no grasp" if r.grasp is None or r.grasp.label is None else r.grasp.label.name
         lines.append(f"    grasp: {r.grasp_id} ({r.grasp_class or '-'}) {name}")
         if r.object_name is not None and r.T_before is not None:
