@@ -246,6 +246,29 @@ def test_boxes_of_the_grasp_do_not_penetrate_and_pads_stand_off_the_faces_by_the
     assert g0.adjustment["backoff_m"] == 0.0
 
 
+def test_an_unconfirmed_pose_is_planned_farther_off_and_says_so():
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    web, vf = pinch_on_box(T)
+    cfg = RobotConfig(max_face_gap=0.0025)  # the 1-mm clearance passes it, 3 mm would not
+    kw = dict(grippers=("parallel_jaw",), approach_W=np.array([0.0, 0.0, -1.0]), config=cfg)
+    (sure,) = robot_grasps("x", web, vf, box_model(), T, TABLE, **kw)
+    (unsure,) = robot_grasps("x", web, vf, box_model(), T, TABLE, pose_confirmed=False, **kw)
+    assert sure.made and unsure.made
+    # the pads stand 3 mm off the faces instead of 1 mm: the opening grows by 2 x 2 mm
+    assert sure.opening_m == pytest.approx(0.05 + 2 * 0.001, abs=1e-9)
+    assert unsure.opening_m == pytest.approx(0.05 + 2 * cfg.unconfirmed_clearance, abs=1e-9)
+    np.testing.assert_allclose(unsure.face_gaps_m, cfg.unconfirmed_clearance, atol=1e-9)
+    # the face gaps were judged without the extra standoff (else 3 mm > 2.5 mm would fail)
+    assert any("not confirmed" in w for w in unsure.warnings)
+    assert not any("not confirmed" in w for w in sure.warnings)
+    # no extra when the unconfirmed clearance is not larger
+    same = RobotConfig(max_face_gap=0.0025, unconfirmed_clearance=0.001)
+    (g,) = robot_grasps("x", web, vf, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]), pose_confirmed=False,
+                        config=same)  # fmt: skip
+    assert g.opening_m == pytest.approx(sure.opening_m, abs=1e-12)
+
+
 def test_a_palm_that_would_hit_the_object_is_backed_off():
     # a tall box pinched 30 mm below its top: the palm, 19 mm behind the pads' centres, hits
     # the top unless the gripper backs off along the approach: by 11 mm plus the 1 mm
