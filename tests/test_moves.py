@@ -119,6 +119,19 @@ def test_a_move_a_subtask_explains_is_not_added_again():
     assert scene_moves(prof, tips, found, regions, PLANE, config=MovesConfig()) == ((), ())
 
 
+def test_a_subtask_whose_fingertips_were_not_measured_does_not_hide_one_that_was_there():
+    from grasptrace.moves import _explained
+
+    prof, tips, seg, (arrive, leave) = _inputs()
+    found = add_subtasks(prof, seg, [(10, 50), (arrive, leave)])
+    taken = _region("taken", (0.0, 0.10))
+    tips = tips.copy()
+    tips[found.subtasks[0].grasp_frame_index] = np.nan  # the first grasp's tips unmeasured
+    assert _explained(found, tips, taken, PLANE, 0.05)
+    # only grasps up to a frame count: the one at the region comes later
+    assert not _explained(found, tips, taken, PLANE, 0.05, before=arrive - 1)
+
+
 def test_add_subtasks_orders_numbers_and_refuses_overlaps():
     prof, _, seg, (arrive, leave) = _inputs()
     out = add_subtasks(prof, seg, [(arrive + 200, leave + 200), (10, 50)])

@@ -137,7 +137,8 @@ def _explained(
     frames = [f for f in frames if f is not None and (before is None or f <= before)]
     if not frames:
         return False
-    return bool(_box_distances(tips_W[np.array(frames)], region, plane).min() <= margin)
+    # (any, not min: a frame whose fingertips were not measured must not hide the others)
+    return bool((_box_distances(tips_W[np.array(frames)], region, plane) <= margin).any())
 
 
 def _partner(taken: Region, puts: list[Region], config: MovesConfig) -> Region | None:
