@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -172,6 +173,17 @@ def test_segments_pad_estimate_matches_fk(side):
     kp, exact = segments_from_glove(glove, T, model)
     est = segments_from_keypoints(kp, T, model)
     assert np.all(np.sum(est.pad[:, :3] * exact.pad[:, :3], axis=-1) > 0)
+
+
+def test_a_frame_without_palm_keypoints_is_invalid_without_a_warning():
+    kp = glove_to_keypoints_H(np.zeros((1, 18)))[None][0]
+    kp = np.concatenate([kp, kp]).copy()
+    kp[1, [0, 5, 9, 13, 17]] = np.nan  # the second frame has no palm keypoint
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        seg = segments_from_keypoints(kp, np.repeat(np.eye(4)[None], 2, axis=0))
+    assert seg.valid[0].all()
+    assert not seg.valid[1, SEGMENT_NAMES.index("palm")]
 
 
 def test_segments_missing_keypoints():

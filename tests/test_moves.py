@@ -150,6 +150,9 @@ def test_add_subtasks_orders_numbers_and_refuses_overlaps():
                               warnings=("subtask 0: still held", "no grasp"))  # fmt: skip
     assert add_subtasks(prof, one, [(10, 50)], warnings=("moved",)).warnings == (
         "subtask 1: still held", "no grasp", "moved")  # fmt: skip
+    # Added again later, a subtask the scene showed keeps saying so.
+    twice = add_subtasks(prof, add_subtasks(prof, seg, [(arrive, leave)]), [(10, 50)])
+    assert [s.found_by for s in twice.subtasks] == ["scene", "scene"]
 
 
 @pytest.mark.parametrize(

@@ -1050,10 +1050,12 @@ def add_subtasks(
 
     def renumbered(w: str) -> str:
         m = re.match(r"subtask (\d+):", w)
-        return w if m is None else f"subtask {number[int(m.group(1))]}:{w[m.end() :]}"
+        k = None if m is None else number.get(int(m.group(1)))
+        return w if k is None else f"subtask {k}:{w[m.end() :]}"
 
+    scene = {g for g, _ in new} | {s.grasp_index for s in seg.subtasks if s.found_by == "scene"}
     return Segmentation(
-        subtasks=_subtasks(sig, merged, frozenset(g for g, _ in new)),
+        subtasks=_subtasks(sig, merged, frozenset(scene)),
         episode_indices=seg.episode_indices,
         area_smoothed=seg.area_smoothed,
         warnings=tuple(renumbered(w) for w in seg.warnings) + tuple(warnings),
