@@ -8,6 +8,7 @@ import pytest
 from grasptrace import hand
 from grasptrace.proximity import (
     GeometryInputError,
+    aligned_box_penetration_depths,
     box_penetration_depths,
     box_surface_distances,
     capsule_surface_distances,
@@ -195,3 +196,31 @@ def test_box_penetration_depths_are_the_deepest_inside_distance():
     assert box_penetration_depths(q[1:], None, np.zeros(3), np.full(3, 0.005)) == 0.0
     with pytest.raises(GeometryInputError):
         box_penetration_depths(np.full((2, 3), np.nan), None, np.zeros(3), np.ones(3))
+
+
+def test_aligned_box_penetration_depths_equal_the_dense_evaluation_to_the_bit():
+    """Each point set against its own axis-aligned boxes, evaluated only in the boxes'
+    thinnest slabs: bit for bit the dense box_penetration_depths, points inside, on faces
+    and outside alike; 0 where nothing is inside; bad shapes and NaN refused."""
+    rng = np.random.default_rng(11)
+    f, b, m = 7, 4, 400
+    pts = rng.uniform(-0.05, 0.05, size=(f, m, 3))
+    c = rng.uniform(-0.02, 0.02, size=(f, b, 3))
+    h = np.array([[0.011, 0.004, 0.019], [0.011, 0.004, 0.019], [0.04, 0.065, 0.03],
+                  [0.0, 0.01, 0.01]])  # fmt: skip
+    # points exactly on a face and exactly at a centre
+    pts[0, 0] = c[0, 0] + np.array([0.0, 0.004, 0.0])
+    pts[1, 1] = c[1, 2]
+    dense = box_penetration_depths(pts[:, None], None, c, np.broadcast_to(h, c.shape))
+    got = aligned_box_penetration_depths(pts, c, h)
+    assert got.shape == (f, b)
+    assert np.array_equal(got, dense)
+    assert got[1, 2] == pytest.approx(0.03)  # the centre of the palm-like box: its least half
+    assert (got > 0).sum() > 5 and (got == 0).sum() > 3  # both kinds were tested
+    assert np.array_equal(aligned_box_penetration_depths(pts + 1.0, c, h), np.zeros((f, b)))
+    with pytest.raises(GeometryInputError):
+        aligned_box_penetration_depths(pts[0], c, h)
+    with pytest.raises(GeometryInputError):
+        aligned_box_penetration_depths(np.full_like(pts, np.nan), c, h)
+    with pytest.raises(GeometryInputError):
+        aligned_box_penetration_depths(pts, c, -h)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -763,3 +764,87 @@ def test_on_a_curved_object_every_contact_squeezes():
     np.testing.assert_allclose(n_plus, [-1, 0, 0], atol=1e-12)
     n_all, _ = _opposing_normals(np.vstack([thumb, [0, 0, 1]]), fingers, 0.0)
     assert n_all[2] > 0.3
+
+
+def _contact_normals_dense(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n, ring):
+    """The rule of robot._contact_normals on every sample (the code before it looked only at
+    the samples near the highest point): the reference it must equal."""
+    s = side[None, :, None]
+    h = np.where(inner, s * lfoot[:, None, :, 1], -np.inf)
+    top = np.take_along_axis(lfoot[:, None], h.argmax(axis=2)[..., None, None], axis=2)[:, :, 0]
+    x, y, z = lg[:, None, :, 0], lg[:, None, :, 1], lg[:, None, :, 2]
+    near = np.hypot(x - top[..., 0:1], z - top[..., 2:3]) <= ring
+    higher = (s * (y - top[..., 1:2]) > 1e-6) & (s * (y - start[..., None]) <= 0.0)
+    dx = x - px[None, :, None]
+    ex = np.sign(dx) * np.maximum(np.abs(dx) - hx[None, :, None], 0.0)
+    ez = np.sign(z) * np.maximum(np.abs(z) - hz[None, :, None], 0.0)
+    uphill_out = (ex * -ng[:, None, :, 0] + ez * -ng[:, None, :, 2]) > 0.0
+    rises = (near & higher & uphill_out).any(axis=2)
+    pad_n = s * np.array([0.0, 1.0, 0.0])
+    return np.where(rises[..., None], mean_n, np.broadcast_to(pad_n, mean_n.shape))
+
+
+def test_contact_normals_equal_the_rule_evaluated_on_every_sample():
+    """The contact normal looks only at samples within the ring of each pad's highest point;
+    on random scenes (rising faces, level ones, normals with exact zero components) it gives
+    exactly what the rule gives evaluated on every sample."""
+    from grasptrace.robot import _RISE_TOL, _contact_normals
+
+    assert _RISE_TOL == 1e-6  # the reference's constant
+    rng = np.random.default_rng(5)
+    seen = set()
+    for trial in range(40):
+        g, m, k = 6, 300, 3 if trial % 2 else 2
+        lg = rng.uniform(-0.02, 0.02, size=(g, m, 3))
+        ng = rng.normal(size=(g, m, 3))
+        ng[:, ::5, 0] = 0.0  # faces whose normals have no x part
+        ng /= np.linalg.norm(ng, axis=-1, keepdims=True)
+        col = rng.choice(m, size=120, replace=False)
+        lfoot = lg[:, col]
+        side = np.array([1, -1, -1][:k])
+        px = np.array([0.0, -0.013, 0.013][:k])
+        hx = np.full(k, 0.006)
+        hz = np.full(k, 0.01)
+        inner = (np.abs(lfoot[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
+            np.abs(lfoot[:, None, :, 2]) <= hz[None, :, None])  # fmt: skip
+        inner[:, :, :3] = True  # every pad has a footprint point
+        start = np.where(side > 0, 0.02, -0.02)[None, :].repeat(g, 0)
+        mean_n = rng.normal(size=(g, k, 3))
+        mean_n /= np.linalg.norm(mean_n, axis=-1, keepdims=True)
+        ring = [0.002, 0.004, 0.008, 0.03][trial % 4]
+        args = (lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n, ring)
+        got, want = _contact_normals(*args), _contact_normals_dense(*args)
+        assert np.array_equal(got, want)
+        seen |= {bool(v) for v in np.all(got == mean_n, axis=-1).ravel()}
+    assert seen == {True, False}  # both rules were taken
+
+
+def test_the_chunks_of_the_search_change_its_speed_not_its_answer():
+    # The pinch whose edge grasp comes before its face grasp (the search keeps the first
+    # aside and goes on) and a push whose contacts cannot close (a fallback or a reason),
+    # both grippers: the same grasps whatever the chunk, from one candidate to all at once.
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
+    d = 0.025 * math.tan(math.radians(20.0))
+    scenes = [
+        _pinch([-d, -0.025, 0.04], [d, 0.025, 0.04], [0, -1, 0], [0, 1, 0]),
+        _pinch([0.0, -0.025, 0.04], [0.03, -0.025, 0.02], [0, -1, 0], [0, -1, 0]),
+    ]
+
+    def fields(g):
+        return dataclasses.asdict(g)
+
+    for web, vf in scenes:
+        answers = []
+        for chunk in (1, 2, 5, 12, 1000):
+            gs = robot_grasps("x", web, vf, box_model(), T, TABLE,
+                              approach_W=np.array([0.0, 0.0, -1.0]),
+                              config=RobotConfig(chunk=chunk))  # fmt: skip
+            answers.append([fields(g) for g in gs])
+        for other in answers[1:]:
+            for a, b in zip(answers[0], other, strict=True):
+                assert a.keys() == b.keys()
+                for key in a:
+                    if isinstance(a[key], np.ndarray):
+                        assert np.array_equal(a[key], b[key]), key
+                    else:
+                        assert a[key] == b[key], key

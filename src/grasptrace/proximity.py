@@ -32,6 +32,7 @@ __all__ = [
     "point_triangle_closest",
     "box_surface_distances",
     "box_penetration_depths",
+    "aligned_box_penetration_depths",
 ]
 
 
@@ -433,6 +434,61 @@ def box_penetration_depths(
     # several times slower; the robot's search calls this on every candidate's points)
     worst = np.maximum(np.maximum(q[..., 0], q[..., 1]), q[..., 2])
     return np.maximum(-worst.min(axis=-1), 0.0)
+
+
+def aligned_box_penetration_depths(
+    points: np.ndarray, centre_X: np.ndarray, half_extents: np.ndarray
+) -> np.ndarray:
+    """:func:`box_penetration_depths` for boxes whose axes are X's, each set of points
+    against its own boxes, evaluated only where a point can be inside a box.
+
+    A point outside a box's slab along the box's thinnest axis is outside the box and adds
+    nothing to its depth (the depth is >= 0), so the full test runs only on the points within
+    that slab: the same values, to the bit, as the dense evaluation.
+
+    Parameters
+    ----------
+    points : (f, m, 3) float
+        Points in X, m; set i is tested against boxes i.
+    centre_X : (f, b, 3) float
+        Box centres in X, m.
+    half_extents : (b, 3) float
+        Half extents, m, >= 0, shared by the f sets.
+
+    Returns
+    -------
+    depth : (f, b) float
+        Metres, >= 0 (0 when no point of set i is inside box j).
+    """
+    p = np.asarray(points, dtype=float)
+    c = np.asarray(centre_X, dtype=float)
+    h = np.asarray(half_extents, dtype=float)
+    if (
+        p.ndim != 3
+        or p.shape[-1] != 3
+        or c.ndim != 3
+        or c.shape[0] != p.shape[0]
+        or (c.shape[-1] != 3 or h.shape != c.shape[1:])
+    ):
+        raise GeometryInputError(
+            f"need points (f, m, 3), centres (f, b, 3), half extents (b, 3); found {p.shape},"
+            f" {c.shape}, {h.shape}"
+        )
+    if not (np.isfinite(p).all() and np.isfinite(c).all() and np.isfinite(h).all()):
+        raise GeometryInputError("points and box geometry must be finite")
+    if np.any(h < 0):
+        raise GeometryInputError(f"box half extents must be >= 0, found {h.min()}")
+    depth = np.zeros(c.shape[:2])
+    axis = np.argmin(h, axis=1)  # (b,) each box's thinnest axis
+    # (f, b, m): within the slab along that axis (the same |d| - h as the full test)
+    slab = np.abs(p[:, :, axis].transpose(0, 2, 1) - c[:, np.arange(h.shape[0]), axis][..., None])
+    fi, bi, mi = np.nonzero(slab - h[np.arange(h.shape[0]), axis][None, :, None] < 0.0)
+    if fi.size == 0:
+        return depth
+    q = np.abs(p[fi, mi] - c[fi, bi]) - h[bi]
+    worst = np.maximum(np.maximum(q[:, 0], q[:, 1]), q[:, 2])
+    np.maximum.at(depth, (fi, bi), -worst)
+    return depth
 
 
 def _box_excess(points, R_X_B, centre_X, half_extents) -> np.ndarray:

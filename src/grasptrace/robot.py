@@ -16,8 +16,9 @@ origin shifts along y to their middle (the "shift along the closing axis" of §8
 adjustment searches small rotations about the closing axis and small back-offs along the
 approach (a pad grips with its tip part when the palm would hit the object or a pad the table)
 for the least change that passes the checks: no object point more than 1 mm inside a pad or
-the palm (exact point-to-box depths, :func:`grasptrace.proximity.box_penetration_depths`),
-every box above the table plane, every pad face within 3 mm of the object.
+the palm (exact point-to-box depths,
+:func:`grasptrace.proximity.aligned_box_penetration_depths`), every box above the table
+plane, every pad face within 3 mm of the object.
 
 Quality (§8): friction 0.5; the antipodal test for two contacts; the Ferrari–Canny ε of the
 contacts' 8-sided friction-cone wrenches (torques over the bounding-sphere radius) from
@@ -50,7 +51,7 @@ from grasptrace.contacts import ContactWeb, digit_of
 from grasptrace.errors import ConfigError, GrasptraceError
 from grasptrace.fingers import VirtualFingers
 from grasptrace.friction import cone_edges
-from grasptrace.proximity import box_penetration_depths, box_surface_distances
+from grasptrace.proximity import aligned_box_penetration_depths, box_surface_distances
 from grasptrace.surface import OrientedPoints
 from grasptrace.transforms import apply_transform, invert_transform
 
@@ -172,6 +173,10 @@ _HULL_TOL = 1e-9
 #: A point higher than the pad's stopping point by less than this is level with it (rounding
 #: of the sampled surface's coordinates, m).
 _RISE_TOL = 1e-6
+
+#: Candidates per block of the search's first phase (a speed setting, not an answer: phase 2
+#: sees the same chunks in the same order whatever the block).
+_PHASE1_BLOCK = 36
 
 _CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
 
@@ -918,16 +923,26 @@ def _contact_normals(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n,
     s = side[None, :, None]
     h = np.where(inner, s * lfoot[:, None, :, 1], -np.inf)  # (g, k, mc)
     top = np.take_along_axis(lfoot[:, None], h.argmax(axis=2)[..., None, None], axis=2)[:, :, 0]
-    x, y, z = lg[:, None, :, 0], lg[:, None, :, 1], lg[:, None, :, 2]  # (g, 1, m)
-    near = np.hypot(x - top[..., 0:1], z - top[..., 2:3]) <= ring
-    higher = (s * (y - top[..., 1:2]) > _RISE_TOL) & (s * (y - start[..., None]) <= 0.0)
+    x = lg[:, None, :, 0]  # (g, 1, m)
+    # Only the few samples within the ring of the highest point can show a rising face: the
+    # other tests run on those alone (the same arithmetic as on all of them). A sample
+    # farther than the ring along x is farther in all (hypot(a, b) >= |a|, also rounded).
+    gi, ki, mi = np.nonzero(np.abs(x - top[..., 0:1]) <= ring)
+    within = np.hypot(lg[gi, mi, 0] - top[gi, ki, 0], lg[gi, mi, 2] - top[gi, ki, 2]) <= ring
+    gi, ki, mi = gi[within], ki[within], mi[within]
+    sk = side[ki]
+    y = lg[gi, mi, 1]
+    higher = (sk * (y - top[gi, ki, 1]) > _RISE_TOL) & (sk * (y - start[gi, ki]) <= 0.0)
     # How far beyond the footprint's edges a point lies (signed: outward), per pad.
-    dx = x - px[None, :, None]
-    ex = np.sign(dx) * np.maximum(np.abs(dx) - hx[None, :, None], 0.0)
-    ez = np.sign(z) * np.maximum(np.abs(z) - hz[None, :, None], 0.0)
+    dx = lg[gi, mi, 0] - px[ki]
+    ex = np.sign(dx) * np.maximum(np.abs(dx) - hx[ki], 0.0)
+    zn = lg[gi, mi, 2]
+    ez = np.sign(zn) * np.maximum(np.abs(zn) - hz[ki], 0.0)
     # The uphill direction of the point's face is minus its normal's tangential part.
-    uphill_out = (ex * -ng[:, None, :, 0] + ez * -ng[:, None, :, 2]) > 0.0
-    rises = (near & higher & uphill_out).any(axis=2)
+    uphill_out = (ex * -ng[gi, mi, 0] + ez * -ng[gi, mi, 2]) > 0.0
+    rises = np.zeros(top.shape[:2], dtype=bool)
+    hit = higher & uphill_out
+    rises[gi[hit], ki[hit]] = True
     pad_n = s * np.array([0.0, 1.0, 0.0])
     return np.where(rises[..., None], mean_n, np.broadcast_to(pad_n, mean_n.shape))
 
@@ -1002,56 +1017,98 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     centre = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(P_all - centre, axis=1).max())
 
-    # Phase 1, every candidate at once on the column points: closing, opening, gaps, table.
+    # Phase 1 on the column points: closing, opening, gaps, table. It runs in blocks of
+    # candidates, least change first, and only as far as phase 2 needs: the search mostly
+    # stops within its first few dozen candidates. Phase 2 sees the same chunks of the same
+    # candidates in the same order as if phase 1 had run on all of them at once.
     Pc, Nc = P[in_column], N[in_column]
-    local = (Pc[None] - origin_all[:, None, :]) @ R_all  # (C, mc, 3) in each candidate's G
-    foot = (np.abs(local[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
-        np.abs(local[:, None, :, 2]) <= hz[None, :, None]
-    )  # (C, k, mc)
-    y = local[:, None, :, 1]
+    n_c, n_k = AX.size, len(spec.pads)
+    local = np.empty((n_c, Pc.shape[0], 3))  # each candidate's column points in its G
+    inner = np.zeros((n_c, n_k, Pc.shape[0]), dtype=bool)
+    extreme = np.zeros((n_c, n_k))
+    has = np.zeros((n_c, n_k), dtype=bool)
+    w = np.full(n_c, np.nan)  # the object's width between the pads
+    shift = np.zeros(n_c)
+    gaps = np.full((n_c, n_k), np.inf)
+    table_clear = np.full(n_c, -np.inf if table_plane is not None else np.inf)
+    centres_G = np.zeros((n_c, n_k + 1, 3))  # real boxes' centres of the candidates that fit
+    half = _box_layout(spec, 0.0)[1]
     start = np.where(side[None, :] > 0, ends[AX, 0, None] + config.start_margin,
                      ends[AX, 1, None] - config.start_margin)  # fmt: skip
-    inner = foot & (side[None, :, None] * (y - start[..., None]) <= 0.0)
-    extreme = np.where(side[None, :] > 0, np.where(inner, y, -np.inf).max(axis=2),
-                       np.where(inner, y, np.inf).min(axis=2))  # fmt: skip
-    has = inner.any(axis=2)  # (C, k)
-    y_plus = np.where(has[:, plus_pads], extreme[:, plus_pads], -np.inf).max(axis=1)
-    y_minus = np.where(has[:, minus_pads], extreme[:, minus_pads], np.inf).min(axis=1)
-    closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
-    w = np.where(closable, y_plus - y_minus, np.nan)  # the object's width between the pads
-    shift = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
-    fits = closable & (w + 2 * clr <= spec.max_opening)
-    stats = {"closable": int(closable.sum()), "fits": int(fits.sum()),
-             "w_min": float(np.nanmin(w)) if closable.any() else np.inf}  # fmt: skip
-    if not fits.any():
-        return _failure(spec, frame, config, table_plane, stats)
-    # Face gaps: each real pad face (clearance beyond its grown face, y_plus or y_minus) to
-    # its nearest footprint point.
-    face = np.where(closable[:, None], np.where(side[None, :] > 0, y_plus[:, None],
-                                                y_minus[:, None]), 0.0)  # fmt: skip
-    gaps = np.where(has & closable[:, None], np.abs(face - np.where(has, extreme, face)),
-                    np.inf)  # fmt: skip
-    origin_all = origin_all + shift[:, None] * R_all[:, :, 1]
-    idx = np.flatnonzero(fits)
-    centres_G, half, _ = _box_layout(spec, w[idx] + 2 * clr)  # (f, k+1, 3) real boxes
-    if table_plane is not None:
-        corners_G = centres_G[:, :, None, :] + _CORNER_SIGNS[None, None] * half[None, :, None]
-        R_W_G = T_W_O[:3, :3] @ R_all[idx]
-        o_W = apply_transform(T_W_O, origin_all[idx])
-        corners_W = np.einsum("cij,cknj->ckni", R_W_G, corners_G) + o_W[:, None, None, :]
-        table_clear = np.full(AX.size, -np.inf)
-        table_clear[idx] = table_plane.heights(corners_W).min(axis=(1, 2))
-    else:
-        table_clear = np.full(AX.size, np.inf)
-    worst_gap = np.where(fits, gaps.max(axis=1) + clr - extra, np.inf)
-    ok_table = fits & (table_clear >= 0.0)
-    ok_gap = fits & (worst_gap <= config.max_face_gap)
-    stats.update(clear_max=float(table_clear[idx].max()), gap_min=float(worst_gap[idx].min()),
-                 ok_table=int(ok_table.sum()), ok_gap=int(ok_gap.sum()), checked=0, ok_pen=0,
-                 pen_min=np.inf)  # fmt: skip
-    cand = np.flatnonzero(ok_table & ok_gap)  # least change first
-    slot = np.full(AX.size, -1)
-    slot[idx] = np.arange(idx.size)
+    stats = {"closable": 0, "fits": 0, "w_min": np.inf, "clear_max": -np.inf,
+             "gap_min": np.inf, "ok_table": 0, "ok_gap": 0, "checked": 0, "ok_pen": 0,
+             "pen_min": np.inf}  # fmt: skip
+
+    def phase1(lo: int, hi: int) -> np.ndarray:
+        """Phase 1 for candidates lo:hi; those passing it, in order (indices into all)."""
+        b = slice(lo, hi)
+        loc = (Pc[None] - origin_all[b, None, :]) @ R_all[b]  # (c, mc, 3)
+        local[b] = loc
+        foot = (np.abs(loc[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
+            np.abs(loc[:, None, :, 2]) <= hz[None, :, None]
+        )  # (c, k, mc)
+        y = loc[:, None, :, 1]
+        inn = foot & (side[None, :, None] * (y - start[b, :, None]) <= 0.0)
+        inner[b] = inn
+        ext = np.where(side[None, :] > 0, np.where(inn, y, -np.inf).max(axis=2),
+                       np.where(inn, y, np.inf).min(axis=2))  # fmt: skip
+        hs = inn.any(axis=2)  # (c, k)
+        extreme[b], has[b] = ext, hs
+        y_plus = np.where(hs[:, plus_pads], ext[:, plus_pads], -np.inf).max(axis=1)
+        y_minus = np.where(hs[:, minus_pads], ext[:, minus_pads], np.inf).min(axis=1)
+        closable = np.isfinite(y_plus) & np.isfinite(y_minus) & (y_plus >= y_minus)
+        wb = np.where(closable, y_plus - y_minus, np.nan)
+        w[b] = wb
+        shift[b] = np.where(closable, 0.5 * (y_plus + y_minus), 0.0)
+        fits = closable & (wb + 2 * clr <= spec.max_opening)
+        stats["closable"] += int(closable.sum())
+        stats["fits"] += int(fits.sum())
+        if closable.any():
+            stats["w_min"] = min(stats["w_min"], float(np.nanmin(wb)))
+        # Face gaps: each real pad face (clearance beyond its grown face, y_plus or y_minus)
+        # to its nearest footprint point.
+        face = np.where(closable[:, None], np.where(side[None, :] > 0, y_plus[:, None],
+                                                    y_minus[:, None]), 0.0)  # fmt: skip
+        gb = np.where(hs & closable[:, None], np.abs(face - np.where(hs, ext, face)), np.inf)
+        gaps[b] = gb
+        origin_all[b] += shift[b, None] * R_all[b, :, 1]
+        idx = lo + np.flatnonzero(fits)
+        if idx.size == 0:
+            return idx
+        centres_G[idx], _, _ = _box_layout(spec, w[idx] + 2 * clr)  # (f, k+1, 3)
+        if table_plane is not None:
+            corners_G = (centres_G[idx][:, :, None, :]
+                         + _CORNER_SIGNS[None, None] * half[None, :, None])  # fmt: skip
+            R_W_G = T_W_O[:3, :3] @ R_all[idx]
+            o_W = apply_transform(T_W_O, origin_all[idx])
+            corners_W = np.einsum("cij,cknj->ckni", R_W_G, corners_G) + o_W[:, None, None, :]
+            table_clear[idx] = table_plane.heights(corners_W).min(axis=(1, 2))
+        worst_gap = np.where(fits, gb.max(axis=1) + clr - extra, np.inf)
+        ok_table = fits & (table_clear[b] >= 0.0)
+        ok_gap = fits & (worst_gap <= config.max_face_gap)
+        stats["clear_max"] = max(stats["clear_max"], float(table_clear[idx].max()))
+        stats["gap_min"] = min(stats["gap_min"], float(worst_gap[fits].min()))
+        stats["ok_table"] += int(ok_table.sum())
+        stats["ok_gap"] += int(ok_gap.sum())
+        return lo + np.flatnonzero(ok_table & ok_gap)
+
+    def chunks():
+        """Phase 2's chunks of the candidates passing phase 1, least change first: two of
+        config.chunk, then each twice the last (a long search pays less per chunk; which
+        candidate the search takes does not depend on where the chunks end)."""
+        pending = np.zeros(0, dtype=int)
+        lo, size, given = 0, config.chunk, 0
+        while True:
+            while pending.size < size and lo < n_c:
+                hi = min(lo + max(_PHASE1_BLOCK, size), n_c)
+                pending = np.concatenate([pending, phase1(lo, hi)])
+                lo = hi
+            if pending.size == 0:
+                return
+            yield pending[:size]
+            pending = pending[size:]
+            given += 1
+            size = size * 2 if given >= 2 else size
 
     def two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G) -> float:
         """ε of two pads, each patch as the two ends of its longer extent on the face (at
@@ -1076,13 +1133,12 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     fallback = None
     edge_grasp = None  # two pads: the first force-closure grasp with a pad on an edge
     trials_left = config.max_quality_trials
-    for c_lo in range(0, cand.size, config.chunk):
-        cs = cand[c_lo : c_lo + config.chunk]
+    for cs in chunks():
         # (f, m, 3) in each shifted G: one (m, 3) @ (3, 3f) product, then the origins' offsets
         Rc = R_all[cs]
         lg = (P @ Rc.transpose(1, 0, 2).reshape(3, -1)).reshape(P.shape[0], cs.size, 3)
         lg = lg.transpose(1, 0, 2) - np.einsum("cj,cji->ci", origin_all[cs], Rc)[:, None, :]
-        cg = centres_G[slot[cs]]  # (f, k+1, 3)
+        cg = centres_G[cs]  # (f, k+1, 3)
         # Only points inside the box around all grown boxes can penetrate one of them.
         lo_b = (cg - half_grown[None]).min(axis=1)
         hi_b = (cg + half_grown[None]).max(axis=1)
@@ -1090,9 +1146,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         near_b = (inb[..., 0] & inb[..., 1] & inb[..., 2]).any(0)  # elementwise: faster
         pen = np.zeros(cs.size)
         if near_b.any():
-            depth = box_penetration_depths(lg[:, None, near_b, :], None, cg,
-                                           np.broadcast_to(half_grown, cg.shape))  # fmt: skip
-            pen = depth.max(axis=1)
+            pen = aligned_box_penetration_depths(lg[:, near_b, :], cg, half_grown).max(axis=1)
         ok = pen <= config.max_penetration
         stats["checked"] += cs.size
         stats["ok_pen"] += int(ok.sum())
@@ -1177,10 +1231,10 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
                 j = next((j for j in range(good.size) if antipodal_at(j)), None)
                 if j is not None:
                     j = settle(j)
-                    eps = two_pad_epsilon(j, good, lgood, sel, cen_G, nrm_G)
-                    edge_grasp = result(j, True, eps)
+                    # built (its ε a hull) only if the search ends without a face grasp
+                    edge_grasp = (result, (j, good, lgood, sel, cen_G, nrm_G))
             if fallback is None:
-                fallback = result(0, False, 0.0)
+                fallback = (result, 0)
             continue
         # Three or more pads: point contacts at the patches' centroids; ε decides.
         for j in range(min(trials_left, good.size)):
@@ -1192,14 +1246,17 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
             if eps > 0.0:
                 return result(j, True, eps)
             if fallback is None:
-                fallback = result(j, False, 0.0)
+                fallback = (result, j)
         trials_left -= min(trials_left, good.size)
         if trials_left <= 0 and fallback is not None:
             break
+    # The grasps kept aside are built only now, when one of them is the answer.
     if edge_grasp is not None:
-        return edge_grasp
+        build, args = edge_grasp
+        return build(args[0], True, two_pad_epsilon(*args))
     if fallback is not None:
-        return fallback
+        build, j = fallback
+        return build(j, False, 0.0)
     return _failure(spec, frame, config, table_plane, stats)
 
 
