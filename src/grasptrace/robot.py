@@ -1039,14 +1039,22 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
              "gap_min": np.inf, "ok_table": 0, "ok_gap": 0, "checked": 0, "ok_pen": 0,
              "pen_min": np.inf}  # fmt: skip
 
+    (fpx, fhx, fhz), foot_of = np.unique(np.stack([px, hx, hz]), axis=1, return_inverse=True)
+    foot_of = foot_of.ravel()
+
     def phase1(lo: int, hi: int) -> np.ndarray:
         """Phase 1 for candidates lo:hi; those passing it, in order (indices into all)."""
         b = slice(lo, hi)
-        loc = (Pc[None] - origin_all[b, None, :]) @ R_all[b]  # (c, mc, 3)
+        # (c, mc, 3): one (mc, 3) @ (3, 3c) product, then the origins' offsets (as phase 2)
+        Rb = R_all[b]
+        loc = (Pc @ Rb.transpose(1, 0, 2).reshape(3, -1)).reshape(Pc.shape[0], hi - lo, 3)
+        loc = loc.transpose(1, 0, 2) - np.einsum("cj,cji->ci", origin_all[b], Rb)[:, None, :]
         local[b] = loc
-        foot = (np.abs(loc[:, None, :, 0] - px[None, :, None]) <= hx[None, :, None]) & (
-            np.abs(loc[:, None, :, 2]) <= hz[None, :, None]
-        )  # (c, k, mc)
+        # pads with the same footprint (a parallel jaw's two) share one evaluation
+        foot = (
+            (np.abs(loc[:, None, :, 0] - fpx[None, :, None]) <= fhx[None, :, None])
+            & (np.abs(loc[:, None, :, 2]) <= fhz[None, :, None])
+        )[:, foot_of]  # (c, k, mc)
         y = loc[:, None, :, 1]
         inn = foot & (side[None, :, None] * (y - start[b, :, None]) <= 0.0)
         inner[b] = inn
@@ -1133,7 +1141,36 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     fallback = None
     edge_grasp = None  # two pads: the first force-closure grasp with a pad on an edge
     trials_left = config.max_quality_trials
+    cos_max = math.cos(math.atan(config.friction))
+
+    def patches(c):
+        """Candidates c's points in their shifted G (g, mc, 3) and each pad's contact patch
+        (g, k, mc) bool: the footprint points within the grown pad's gap plus the band of
+        its face (the object points the pad will press on when it closes the clearance)."""
+        lc = local[c] - np.stack([np.zeros(c.size), shift[c], np.zeros(c.size)],
+                                 axis=-1)[:, None, :]  # fmt: skip
+        depth = side[None, :, None] * lc[:, None, :, 1] - 0.5 * w[c][:, None, None]
+        return lc, inner[c] & (depth >= -(gaps[c][..., None] + config.patch_band))
+
+    def on_faces(c, sel) -> np.ndarray:
+        """Candidates c whose pads all rest flat on faces: each patch's normals, on average,
+        within the friction cone about the pad's normal (the faces meeting at an edge are
+        not)."""
+        ny = (Nc @ R_all[c])[..., 1]  # (g, mc) the samples' normals along y of G
+        mean_cos = (
+            side[None, :]
+            * np.einsum("gkm,gm->gk", sel.astype(float), ny)
+            / np.maximum(sel.sum(axis=2), 1)
+        )
+        return np.all(mean_cos >= cos_max, axis=1)
+
     for cs in chunks():
+        if edge_grasp is not None:
+            # Only a face grasp can replace the edge grasp kept aside: the other candidates
+            # need no further test (speed only: the same grasp is found).
+            cs = cs[on_faces(cs, patches(cs)[1])]
+            if cs.size == 0:
+                continue
         # (f, m, 3) in each shifted G: one (m, 3) @ (3, 3f) product, then the origins' offsets
         Rc = R_all[cs]
         lg = (P @ Rc.transpose(1, 0, 2).reshape(3, -1)).reshape(P.shape[0], cs.size, 3)
@@ -1154,12 +1191,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         if not ok.any():
             continue
         good = cs[ok]  # passing candidates of the chunk, least change first
-        # Contact patches: footprint points within each grown pad's gap plus the band of its
-        # face (the object points the pad will press on when it closes the clearance).
-        lgood = local[good] - np.stack([np.zeros(good.size), shift[good],
-                                        np.zeros(good.size)], axis=-1)[:, None, :]  # fmt: skip
-        depth = side[None, :, None] * lgood[:, None, :, 1] - 0.5 * w[good][:, None, None]
-        sel = inner[good] & (depth >= -(gaps[good][..., None] + config.patch_band))
+        lgood, sel = patches(good)
         selw = sel.astype(float)  # (g, k, mc)
         cen_G = (selw @ lgood) / np.maximum(sel.sum(axis=2), 1)[..., None]  # (g, k, 3)
         # normals summed in O (one matrix product), then turned into each candidate's G
@@ -1217,12 +1249,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
                         cen_G[j, k] = [pair[k][0], side[k] * 0.5 * float(w[good[j]]), pair[k][1]]
                 return j
 
-            ny = (Nc @ R_all[good])[..., 1]  # (g, mc) the samples' normals along y of G
-            mean_cos = (
-                side[None, :] * np.einsum("gkm,gm->gk", selw, ny) / np.maximum(sel.sum(axis=2), 1)
-            )
-            cos_max = math.cos(math.atan(config.friction))
-            face = np.all(mean_cos >= cos_max, axis=1)
+            face = on_faces(good, sel)
             j = next((int(j) for j in np.flatnonzero(face) if antipodal_at(j)), None)
             if j is not None:
                 j = settle(j)
