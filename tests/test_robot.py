@@ -796,9 +796,12 @@ def test_contact_normals_equal_the_rule_evaluated_on_every_sample():
     for trial in range(40):
         g, m, k = 6, 300, 3 if trial % 2 else 2
         lg = rng.uniform(-0.02, 0.02, size=(g, m, 3))
-        ng = rng.normal(size=(g, m, 3))
-        ng[:, ::5, 0] = 0.0  # faces whose normals have no x part
-        ng /= np.linalg.norm(ng, axis=-1, keepdims=True)
+        n_O = rng.normal(size=(m, 3))
+        n_O[::5, 0] = 0.0  # faces whose normals have no x part
+        n_O /= np.linalg.norm(n_O, axis=-1, keepdims=True)
+        R = np.linalg.qr(rng.normal(size=(g, 3, 3)))[0]
+        R[: g // 2] = np.eye(3)  # half the candidates keep the exact zeros in G
+        ng = np.einsum("mj,gji->gmi", n_O, R)
         col = rng.choice(m, size=120, replace=False)
         lfoot = lg[:, col]
         side = np.array([1, -1, -1][:k])
@@ -812,8 +815,8 @@ def test_contact_normals_equal_the_rule_evaluated_on_every_sample():
         mean_n = rng.normal(size=(g, k, 3))
         mean_n /= np.linalg.norm(mean_n, axis=-1, keepdims=True)
         ring = [0.002, 0.004, 0.008, 0.03][trial % 4]
-        args = (lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n, ring)
-        got, want = _contact_normals(*args), _contact_normals_dense(*args)
+        args = (lfoot, inner, start, side, px, hx, hz, mean_n, ring)
+        got, want = _contact_normals(lg, n_O, R, *args), _contact_normals_dense(lg, ng, *args)
         assert np.array_equal(got, want)
         seen |= {bool(v) for v in np.all(got == mean_n, axis=-1).ravel()}
     assert seen == {True, False}  # both rules were taken

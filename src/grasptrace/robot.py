@@ -875,7 +875,7 @@ def _run_end(values: np.ndarray, start: float, gap: float, direction: int) -> fl
     return start + direction * max(float(end), 0.0)
 
 
-def _contact_normals(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n,
+def _contact_normals(lg, normals_O, R_O_G, lfoot, inner, start, side, px, hx, hz, mean_n,
                      ring: float) -> np.ndarray:  # fmt: skip
     """The contact normal under each flat pad (contact mechanics of a flat face on a body).
 
@@ -897,9 +897,12 @@ def _contact_normals(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n,
 
     Parameters
     ----------
-    lg, ng : (g, m, 3) float
-        The object points in reach and their outward unit normals, in each candidate's
-        (shifted) G, m.
+    lg : (g, m, 3) float
+        The object points in reach in each candidate's (shifted) G, m.
+    normals_O : (m, 3) float
+        Their outward unit normals in O.
+    R_O_G : (g, 3, 3) float
+        Each candidate's rotation (the normals are turned into G only where they are used).
     lfoot : (g, mc, 3) float
         The column points (the pads' footprints), same frames, m.
     inner : (g, k, mc) bool
@@ -939,7 +942,9 @@ def _contact_normals(lg, ng, lfoot, inner, start, side, px, hx, hz, mean_n,
     zn = lg[gi, mi, 2]
     ez = np.sign(zn) * np.maximum(np.abs(zn) - hz[ki], 0.0)
     # The uphill direction of the point's face is minus its normal's tangential part.
-    uphill_out = (ex * -ng[gi, mi, 0] + ez * -ng[gi, mi, 2]) > 0.0
+    ng_x = np.einsum("nj,nj->n", normals_O[mi], R_O_G[gi, :, 0])
+    ng_z = np.einsum("nj,nj->n", normals_O[mi], R_O_G[gi, :, 2])
+    uphill_out = (ex * -ng_x + ez * -ng_z) > 0.0
     rises = np.zeros(top.shape[:2], dtype=bool)
     hit = higher & uphill_out
     rises[gi[hit], ki[hit]] = True
@@ -1199,7 +1204,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         nlen = np.linalg.norm(nsum, axis=-1, keepdims=True)
         pad_n = side[None, :, None] * np.array([0.0, 1.0, 0.0])  # the pad face's normal
         mean_n = np.where(nlen > 1e-9, nsum / np.where(nlen > 1e-9, nlen, 1.0), pad_n)
-        nrm_G = _contact_normals(lg[ok], N @ R_all[good], lgood, inner[good],
+        nrm_G = _contact_normals(lg[ok], N, R_all[good], lgood, inner[good],
                                  start[good] - shift[good][:, None], side, px, hx, hz, mean_n,
                                  config.edge_ring * float(model.spacing))  # fmt: skip
 
