@@ -134,6 +134,33 @@ def test_epsilon_of_hand_computed_hulls():
         assert epsilon_from_wrenches(cube + shift + tiny * np.eye(6)[0]) == 0.0
 
 
+def test_epsilon_agrees_with_qhulls_exact_merging_on_random_grasps():
+    # The joggled hull against Qhull's default (exact merging) on friction-cone wrenches of
+    # 2-4 random contacts around a sphere, patch ends sharing their cone as for flat pads:
+    # within 1e-9, and both kinds (force closure and not) occur.
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(3)
+    kinds = set()
+    for _ in range(60):
+        k = int(rng.integers(2, 5))
+        n = rng.normal(size=(k, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        p = 0.03 * n
+        if rng.random() < 0.5:  # two ends of each patch, one cone
+            off = 0.003 * np.cross(n, rng.normal(size=3))
+            p, n = np.concatenate([p + off, p - off]), np.concatenate([n, n])
+        w = contact_wrenches(p, n, np.zeros(3), 0.03, friction=MU)
+        exact = 0.0
+        if np.linalg.matrix_rank(w, tol=1e-9) == 6:
+            d = float((-ConvexHull(w).equations[:, -1]).min())
+            exact = d if d > 1e-9 else 0.0
+        got = epsilon_from_wrenches(w)
+        assert got == pytest.approx(exact, abs=1e-9)
+        kinds.add(got > 0)
+    assert kinds == {True, False}
+
+
 def test_epsilon_of_a_symmetric_two_point_grasp_is_zero_by_hand():
     # Two hard point contacts on a line cannot resist a torque about that line: every wrench
     # has zero torque about y, the hull is flat in 6-D, and epsilon is 0 although the pair is
