@@ -442,9 +442,9 @@ def aligned_box_penetration_depths(
     """:func:`box_penetration_depths` for boxes whose axes are X's, each set of points
     against its own boxes, evaluated only where a point can be inside a box.
 
-    A point outside a box's slab along the box's thinnest axis is outside the box and adds
+    A point outside a box's slabs along its two thinnest axes is outside the box and adds
     nothing to its depth (the depth is >= 0), so the full test runs only on the points within
-    that slab: the same values, to the bit, as the dense evaluation.
+    both: the same values, to the bit, as the dense evaluation.
 
     Parameters
     ----------
@@ -479,15 +479,19 @@ def aligned_box_penetration_depths(
     if np.any(h < 0):
         raise GeometryInputError(f"box half extents must be >= 0, found {h.min()}")
     depth = np.zeros(c.shape[:2])
-    axis = np.argmin(h, axis=1)  # (b,) each box's thinnest axis
-    # (f, b, m): within the slab along that axis (the same |d| - h as the full test)
-    slab = np.abs(p[:, :, axis].transpose(0, 2, 1) - c[:, np.arange(h.shape[0]), axis][..., None])
-    fi, bi, mi = np.nonzero(slab - h[np.arange(h.shape[0]), axis][None, :, None] < 0.0)
-    if fi.size == 0:
-        return depth
-    q = np.abs(p[fi, mi] - c[fi, bi]) - h[bi]
-    worst = np.maximum(np.maximum(q[:, 0], q[:, 1]), q[:, 2])
-    np.maximum.at(depth, (fi, bi), -worst)
+    order = np.argsort(h, axis=1)
+    for j in range(h.shape[0]):  # a few boxes
+        # |d| < h along the box's two thinnest axes (the same test as |d| - h < 0)
+        a0, a1 = order[j, 0], order[j, 1]
+        inside = (np.abs(p[:, :, a0] - c[:, j, a0, None]) < h[j, a0]) & (
+            np.abs(p[:, :, a1] - c[:, j, a1, None]) < h[j, a1]
+        )
+        fi, mi = np.nonzero(inside)
+        if fi.size == 0:
+            continue
+        q = np.abs(p[fi, mi] - c[fi, j]) - h[j]
+        worst = np.maximum(np.maximum(q[:, 0], q[:, 1]), q[:, 2])
+        np.maximum.at(depth[:, j], fi, -worst)
     return depth
 
 
