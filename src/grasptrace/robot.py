@@ -1032,7 +1032,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     # candidates in the same order as if phase 1 had run on all of them at once.
     Pc, Nc = P[in_column], N[in_column]
     n_c, n_k = AX.size, len(spec.pads)
-    local = np.empty((n_c, Pc.shape[0], 3))  # each candidate's column points in its G
+    local_T = np.empty((n_c, 3, Pc.shape[0]))  # each candidate's column points in its G
     inner = np.zeros((n_c, n_k, Pc.shape[0]), dtype=bool)
     extreme = np.zeros((n_c, n_k))
     has = np.zeros((n_c, n_k), dtype=bool)
@@ -1054,17 +1054,17 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     def phase1(lo: int, hi: int) -> np.ndarray:
         """Phase 1 for candidates lo:hi; those passing it, in order (indices into all)."""
         b = slice(lo, hi)
-        # (c, mc, 3): one (mc, 3) @ (3, 3c) product, then the origins' offsets (as phase 2)
+        # (c, 3, mc), coordinate by coordinate (each a contiguous row for the tests below)
         Rb = R_all[b]
-        loc = (Pc @ Rb.transpose(1, 0, 2).reshape(3, -1)).reshape(Pc.shape[0], hi - lo, 3)
-        loc = loc.transpose(1, 0, 2) - np.einsum("cj,cji->ci", origin_all[b], Rb)[:, None, :]
-        local[b] = loc
+        loc = np.matmul(Rb.transpose(0, 2, 1), Pc.T)
+        loc -= np.einsum("cj,cji->ci", origin_all[b], Rb)[:, :, None]
+        local_T[b] = loc
         # pads with the same footprint (a parallel jaw's two) share one evaluation
         foot = (
-            (np.abs(loc[:, None, :, 0] - fpx[None, :, None]) <= fhx[None, :, None])
-            & (np.abs(loc[:, None, :, 2]) <= fhz[None, :, None])
+            (np.abs(loc[:, None, 0, :] - fpx[None, :, None]) <= fhx[None, :, None])
+            & (np.abs(loc[:, None, 2, :]) <= fhz[None, :, None])
         )[:, foot_of]  # (c, k, mc)
-        y = loc[:, None, :, 1]
+        y = loc[:, None, 1, :]
         inn = foot & (side[None, :, None] * (y - start[b, :, None]) <= 0.0)
         inner[b] = inn
         ext = np.where(side[None, :] > 0, np.where(inn, y, -np.inf).max(axis=2),
@@ -1156,8 +1156,8 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         """Candidates c's points in their shifted G (g, mc, 3) and each pad's contact patch
         (g, k, mc) bool: the footprint points within the grown pad's gap plus the band of
         its face (the object points the pad will press on when it closes the clearance)."""
-        lc = local[c] - np.stack([np.zeros(c.size), shift[c], np.zeros(c.size)],
-                                 axis=-1)[:, None, :]  # fmt: skip
+        off = np.stack([np.zeros(c.size), shift[c], np.zeros(c.size)], axis=-1)
+        lc = np.ascontiguousarray(local_T[c].transpose(0, 2, 1)) - off[:, None, :]
         depth = side[None, :, None] * lc[:, None, :, 1] - 0.5 * w[c][:, None, None]
         return lc, inner[c] & (depth >= -(gaps[c][..., None] + config.patch_band))
 
