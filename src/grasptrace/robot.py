@@ -1011,17 +1011,24 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     col_x = float(np.max(np.abs(px) + hx))
     col_z = float(hz.max() + max(config.backoffs))
     ends = np.empty((len(frame.tilts_deg), 2))
-    in_column = np.zeros(P.shape[0], dtype=bool)
-    col_r = math.hypot(col_x, float(hz.max())) + max(config.backoffs)
     for a in range(len(frame.tilts_deg)):  # at most len(axis_tilts) closing axes
         loc = (P - frame.origin_O) @ frame.R_O_G0s[a]
         col = (np.abs(loc[:, 0]) <= col_x) & (np.abs(loc[:, 2]) <= col_z)
         ends[a, 0] = _run_end(loc[col, 1], y_c[a, 0], config.material_gap, +1)
         far = y_c[a, 0] if np.isnan(y_c[a, 1]) else y_c[a, 1]
         ends[a, 1] = _run_end(loc[col, 1], far, config.material_gap, -1)
-        # A point in some candidate's pad footprint lies within col_r of the closing axis
-        # (rotation about it keeps that distance; a back-off adds at most its length).
-        in_column |= np.hypot(loc[:, 0], loc[:, 2]) <= col_r
+    # The points some candidate's pad footprint can hold. A back-off b moves the points along
+    # z of G only (z + b, x unchanged), so for every closing axis and rotation a point in a
+    # footprint has |x| <= col_x and -hz - max back-off <= z <= hz before the back-off (a
+    # micrometre of margin for rounding); the other points cannot touch a pad.
+    R_u = (frame.R_O_G0s[:, None] @ _rot_y(th)[None]).reshape(-1, 3, 3)
+    loc_u = np.matmul(R_u.transpose(0, 2, 1), (P - frame.origin_O).T)  # (A·TH, 3, m)
+    slack = 1e-6
+    in_column = (
+        (np.abs(loc_u[:, 0]) <= col_x + slack)
+        & (loc_u[:, 2] >= -float(hz.max()) - max(config.backoffs) - slack)
+        & (loc_u[:, 2] <= float(hz.max()) + slack)
+    ).any(axis=0)
     lo, hi = P_all.min(axis=0), P_all.max(axis=0)
     centre = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(P_all - centre, axis=1).max())
