@@ -28,7 +28,8 @@ robot.robot_grasps_from_hand). Per gripper and per subtask whose object the hand
   near symmetry gives a large object-frame error while the world axes agree, and a pose
   error in rotation moves the world axis while the object-frame one agrees).
 
-Time: robot_grasps per subtask (both grippers, one call), measured inside analyze.
+Time: robot_grasps per subtask (both grippers, one call), measured inside analyze, and the least
+CPU time of REPEATS calls on the same inputs (the function's own cost on a noisy machine).
 """
 
 from __future__ import annotations
@@ -63,16 +64,25 @@ from grasptrace.simulate.grasps import hand_segments_W  # noqa: E402
 from grasptrace.surface import oriented_points_from_mesh  # noqa: E402
 from grasptrace.transforms import rotation_angle  # noqa: E402
 
-TIMES: list[tuple[float, float]] = []  # (CPU time, wall time) per call, s
+TIMES: list[tuple[float, float, float]] = []  # (CPU time, wall time, best CPU time) per call, s
 _original = pipeline.robot_grasps
+REPEATS = 3  # the call is made again with the same inputs; the least CPU time is also kept
 
 
 def _timed(*args, **kwargs):
     # CPU time of this process is what one core spends; the wall time also counts the other
-    # jobs of a shared machine.
+    # jobs of a shared machine. A single call's time on this machine varies by tens of per
+    # cent (other jobs, caches, the interpreter's garbage collector): the least of REPEATS
+    # calls on the same inputs is the function's own cost.
     c0, t0 = time.process_time(), time.perf_counter()
     out = _original(*args, **kwargs)
-    TIMES.append((time.process_time() - c0, time.perf_counter() - t0))
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    best = cpu
+    for _ in range(REPEATS - 1):
+        c0 = time.process_time()
+        _original(*args, **kwargs)
+        best = min(best, time.process_time() - c0)
+    TIMES.append((cpu, wall, best))
     return out
 
 
@@ -240,6 +250,12 @@ def summarize(results: list[dict]) -> list[str]:
                   f" ms, max {1000 * max(cpu):.1f} ms; wall time median"
                   f" {1000 * statistics.median(wall):.1f} ms, p90"
                   f" {1000 * pct(wall, 90):.1f} ms"]  # fmt: skip
+        best = [t[2] for t in times if len(t) > 2]
+        if best:
+            lines += [f"the least CPU time of {REPEATS} calls on the same inputs: median"
+                      f" {1000 * statistics.median(best):.1f} ms, p90 {1000 * pct(best, 90):.1f}"
+                      f" ms, max {1000 * max(best):.1f} ms, over 50 ms:"
+                      f" {sum(b > 0.05 for b in best)} of {len(best)}"]  # fmt: skip
     return lines
 
 
