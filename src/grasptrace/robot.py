@@ -961,11 +961,11 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
     """Adjust the mapped frame for one gripper: RobotGrasp or RobotGraspFailure.
 
     Candidates (closing-axis tilt, rotation about it, back-off) are taken in order of least
-    change. The pads' closing, the opening, the face gaps and the table are evaluated for all
-    candidates at once on the points of the pads' columns (nothing else can stop a pad); the
-    penetration test (exact point-to-box distances over every point in reach) runs only for
-    the candidates that pass those, in chunks, and the search stops at the first chunk that
-    holds a passing, force closure candidate.
+    change. The pads' closing, the opening, the face gaps and the table are evaluated in
+    blocks of candidates on the points some pad footprint can hold (nothing else can stop a
+    pad); the penetration test (exact point-to-box depths over every point in reach) runs
+    only for the candidates that pass those, in chunks, and the search stops at the first
+    chunk that holds a passing, force closure candidate (a face grasp, for two pads).
 
     Every box is planned grown by ``config.clearance`` on all sides [ours: the object's
     localization error]: the grown pads close until they meet the localized object, so the
