@@ -878,3 +878,30 @@ def test_the_chunks_of_the_search_change_its_speed_not_its_answer():
                         assert np.array_equal(a[key], b[key]), key
                     else:
                         assert a[key] == b[key], key
+
+
+def test_the_points_a_pad_can_touch_include_every_candidates_footprint():
+    # Against every candidate (closing axis, rotation about it, back-off) evaluated directly:
+    # each point inside some pad's footprint at some candidate is kept, and points beyond
+    # every footprint's reach are left out (the search's column is not everything).
+    from grasptrace.robot import _in_some_footprint, _rot_y
+
+    rng = np.random.default_rng(9)
+    R0 = np.linalg.qr(rng.normal(size=(3, 3, 3)))[0]
+    theta = np.radians([0.0, 10.0, -10.0, 30.0, -30.0])
+    backoffs = np.array([0.0, 0.006, 0.012, 0.018])
+    px, hx, hz = np.array([0.0, -0.027, 0.027]), np.full(3, 0.011), np.full(3, 0.0185)
+    p = rng.uniform(-0.08, 0.08, size=(4000, 3))
+    inside = np.zeros(len(p), dtype=bool)
+    for R_axis in R0:
+        for th in theta:
+            R = R_axis @ _rot_y(np.array(th))
+            for b in backoffs:
+                loc = (p + b * R[:, 2]) @ R  # the origin backed off by b along -z
+                inside |= (
+                    (np.abs(loc[:, None, 0] - px) <= hx) & (np.abs(loc[:, None, 2]) <= hz)
+                ).any(axis=1)
+    kept = _in_some_footprint(p, R0, theta, float(backoffs.max()), 0.038, 0.0185)
+    assert inside.sum() > 100
+    assert not np.any(inside & ~kept)
+    assert (~kept).sum() > 1000

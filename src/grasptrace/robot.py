@@ -862,6 +862,42 @@ def _rot_y(theta: np.ndarray) -> np.ndarray:
     return R
 
 
+def _in_some_footprint(p_O, R_O_G0s, theta, max_backoff: float, half_x: float,
+                       half_z: float) -> np.ndarray:  # fmt: skip
+    """Which points some candidate's pad footprint can hold.
+
+    A candidate is a closing axis (``R_O_G0s``), a rotation about it (``theta``) and a
+    back-off b along -z of G. The back-off moves the points along z of G only (z + b, x
+    unchanged). Every pad's footprint lies within |x| <= ``half_x``, |z| <= ``half_z``, so a
+    point inside one at some candidate has, before the back-off, |x| <= half_x and
+    -half_z - max_backoff <= z <= half_z for that axis and rotation (a micrometre of margin
+    for rounding). The other points cannot touch a pad.
+
+    Parameters
+    ----------
+    p_O : (m, 3) float
+        Points relative to the grasp's origin, in O, m.
+    R_O_G0s : (A, 3, 3) float
+        The closing axes' frames.
+    theta : (T,) float
+        Rotations about the closing axis, rad.
+    max_backoff, half_x, half_z : float
+        m.
+
+    Returns
+    -------
+    (m,) bool
+    """
+    R_u = (R_O_G0s[:, None] @ _rot_y(theta)[None]).reshape(-1, 3, 3)
+    loc_u = np.matmul(R_u.transpose(0, 2, 1), np.asarray(p_O).T)  # (A·T, 3, m)
+    slack = 1e-6
+    return (
+        (np.abs(loc_u[:, 0]) <= half_x + slack)
+        & (loc_u[:, 2] >= -half_z - max_backoff - slack)
+        & (loc_u[:, 2] <= half_z + slack)
+    ).any(axis=0)
+
+
 def _run_end(values: np.ndarray, start: float, gap: float, direction: int) -> float:
     """Where the object's material ends going from ``start`` along ``direction`` (+1 / -1).
 
@@ -1017,18 +1053,8 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         ends[a, 0] = _run_end(loc[col, 1], y_c[a, 0], config.material_gap, +1)
         far = y_c[a, 0] if np.isnan(y_c[a, 1]) else y_c[a, 1]
         ends[a, 1] = _run_end(loc[col, 1], far, config.material_gap, -1)
-    # The points some candidate's pad footprint can hold. A back-off b moves the points along
-    # z of G only (z + b, x unchanged), so for every closing axis and rotation a point in a
-    # footprint has |x| <= col_x and -hz - max back-off <= z <= hz before the back-off (a
-    # micrometre of margin for rounding); the other points cannot touch a pad.
-    R_u = (frame.R_O_G0s[:, None] @ _rot_y(th)[None]).reshape(-1, 3, 3)
-    loc_u = np.matmul(R_u.transpose(0, 2, 1), (P - frame.origin_O).T)  # (A·TH, 3, m)
-    slack = 1e-6
-    in_column = (
-        (np.abs(loc_u[:, 0]) <= col_x + slack)
-        & (loc_u[:, 2] >= -float(hz.max()) - max(config.backoffs) - slack)
-        & (loc_u[:, 2] <= float(hz.max()) + slack)
-    ).any(axis=0)
+    in_column = _in_some_footprint(P - frame.origin_O, frame.R_O_G0s, th, max(config.backoffs),
+                                   col_x, float(hz.max()))  # fmt: skip
     lo, hi = P_all.min(axis=0), P_all.max(axis=0)
     centre = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(P_all - centre, axis=1).max())
