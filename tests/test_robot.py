@@ -850,26 +850,23 @@ def test_contact_normals_equal_the_rule_evaluated_on_every_sample():
 
 
 def test_the_chunks_of_the_search_change_its_speed_not_its_answer():
-    # The pinch whose edge grasp comes before its face grasp (the search keeps the first
-    # aside and goes on) and a push whose contacts cannot close (a fallback or a reason),
-    # both grippers: the same grasps whatever the chunk, from one candidate to all at once.
+    # Three searches, both grippers: a pinch whose face grasp is the first that passes; the
+    # same pinch mapped on the contacts' line (opposed_normals_deg 0), where an antipodal
+    # edge grasp passes first and is kept aside until a face grasp is found further on; and a
+    # push whose contacts cannot close (a fallback or a reason). The same grasps whatever the
+    # chunk, from one candidate to all at once.
     T = make_transform(np.eye(3), [0.0, 0.0, 0.03])
     d = 0.025 * math.tan(math.radians(20.0))
-    scenes = [
-        _pinch([-d, -0.025, 0.04], [d, 0.025, 0.04], [0, -1, 0], [0, 1, 0]),
-        _pinch([0.0, -0.025, 0.04], [0.03, -0.025, 0.02], [0, -1, 0], [0, -1, 0]),
-    ]
-
-    def fields(g):
-        return dataclasses.asdict(g)
-
-    for web, vf in scenes:
+    pinch = _pinch([-d, -0.025, 0.04], [d, 0.025, 0.04], [0, -1, 0], [0, 1, 0])
+    push = _pinch([0.0, -0.025, 0.04], [0.03, -0.025, 0.02], [0, -1, 0], [0, -1, 0])
+    scenes = [(pinch, {}), (pinch, {"opposed_normals_deg": 0.0}), (push, {})]
+    for (web, vf), options in scenes:
         answers = []
         for chunk in (1, 2, 5, 12, 1000):
             gs = robot_grasps("x", web, vf, box_model(), T, TABLE,
                               approach_W=np.array([0.0, 0.0, -1.0]),
-                              config=RobotConfig(chunk=chunk))  # fmt: skip
-            answers.append([fields(g) for g in gs])
+                              config=RobotConfig(chunk=chunk, **options))  # fmt: skip
+            answers.append([dataclasses.asdict(g) for g in gs])
         for other in answers[1:]:
             for a, b in zip(answers[0], other, strict=True):
                 assert a.keys() == b.keys()
@@ -878,6 +875,12 @@ def test_the_chunks_of_the_search_change_its_speed_not_its_answer():
                         assert np.array_equal(a[key], b[key]), key
                     else:
                         assert a[key] == b[key], key
+    # the second search's answer is the face grasp, tilted onto the faces' normals
+    (g,) = robot_grasps("x", *pinch, box_model(), T, TABLE, grippers=("parallel_jaw",),
+                        approach_W=np.array([0.0, 0.0, -1.0]),
+                        config=RobotConfig(chunk=1, opposed_normals_deg=0.0))  # fmt: skip
+    assert g.made and g.force_closure
+    assert g.adjustment["axis_tilt_deg"] == pytest.approx(20.0, abs=1e-9)
 
 
 def test_the_points_a_pad_can_touch_include_every_candidates_footprint():
