@@ -513,8 +513,9 @@ class RobotConfig:
         their centroids [ours: a pad's force acts anywhere on the patch it presses; a thin
         object pinched between pads that overlap it is held]; the pair becomes the contacts.
     chunk : int
-        Candidates evaluated together; the search stops after the first chunk holding a
-        force-closure grasp (speed only, same answer).
+        Candidates evaluated together in the search's first two chunks (each later one twice
+        the last); the search stops after the first chunk holding a force-closure grasp
+        (speed only, same answer).
     """
 
     friction: float = 0.5
@@ -1207,10 +1208,13 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         return np.all(mean_cos >= cos_max, axis=1)
 
     for cs in chunks():
+        known = None  # the chunk's patches, when already computed
         if edge_grasp is not None:
             # Only a face grasp can replace the edge grasp kept aside: the other candidates
             # need no further test (speed only: the same grasp is found).
-            cs = cs[on_faces(cs, patches(cs)[1])]
+            lc, sel = patches(cs)
+            keep = on_faces(cs, sel)
+            cs, known = cs[keep], (lc[keep], sel[keep])
             if cs.size == 0:
                 continue
         # (f, m, 3) in each shifted G: one (m, 3) @ (3, 3f) product, then the origins' offsets
@@ -1233,7 +1237,7 @@ def _make_one(spec: GripperSpec, frame: _Frame, model: OrientedPoints, T_W_O, ta
         if not ok.any():
             continue
         good = cs[ok]  # passing candidates of the chunk, least change first
-        lgood, sel = patches(good)
+        lgood, sel = patches(good) if known is None else (known[0][ok], known[1][ok])
         selw = sel.astype(float)  # (g, k, mc)
         cen_G = (selw @ lgood) / np.maximum(sel.sum(axis=2), 1)[..., None]  # (g, k, 3)
         # normals summed in O (one matrix product), then turned into each candidate's G
