@@ -432,11 +432,12 @@ def method_config(method: str) -> Config:
     """The configuration of a leaf-suite method: a ``SearchConfig.reorient`` value, with
     ``+holdN`` for the estimate over N frames of the hold (``GraspConfig.hold_frames``),
     ``+afterX`` for the after-pose term's weight X (``estimate_after_weight``; ``+after0``
-    without it), ``+ascaleX`` for its scale X mm (``estimate_after_scale``) and ``+liftX``
-    for the lifted-object test's rise X cm (``GraspConfig.lift_min``; ``+lift0`` without
-    it), ``+retryX`` for the unnamed grasp's retry radius X cm (``+retry0`` without it),
-    ``+unknown`` to keep an unmoved object's unnamed grasp ``unknown``
-    (``GraspConfig.unmoved_unknown_is_none`` False)."""
+    without it), ``+ascaleX`` for its scale X mm (``estimate_after_scale``), ``+priorX`` for
+    the prior's width X degrees (``estimate_prior_deg``) and ``+liftX`` for the lifted-object
+    test's rise X cm (``GraspConfig.lift_min``; ``+lift0`` without it), ``+retryX`` for the
+    unnamed grasp's retry radius X cm (``+retry0`` without it), ``+unknown`` to keep an
+    unmoved object's unnamed grasp ``unknown`` (``GraspConfig.unmoved_unknown_is_none``
+    False)."""
     name, *mods = method.split("+")
     base = Config()
     search, hold, grasp = {"reorient": name}, 0, {}
@@ -453,6 +454,8 @@ def method_config(method: str) -> Config:
             search["estimate_after_scale"] = float(m[6:]) * 1e-3
         elif m.startswith("after"):
             search["estimate_after_weight"] = float(m[5:])
+        elif m.startswith("prior"):
+            search["estimate_prior_deg"] = float(m[5:])
         else:
             raise SystemExit(f"unknown method modifier {m!r} in {method!r}")
     return dataclasses.replace(

@@ -1,0 +1,175 @@
+"""Tuning scratch for issue 16: what limits the tracker-error estimate's orientation error.
+
+Runs ``analyze`` once per simulated recording (the configuration's default, the estimate) and
+captures, for each subtask's last look of Pass 2, what ``recognize_grasp`` was given (the
+averaged measured hand, the pivot, the localized object, the pose-after evidence, ...), the
+averaged glove angles, and the truth at that frame (hand pose, glove angles). Then re-runs
+only ``recognize_grasp`` under variants and prints leaf and power/precision accuracy, how
+often the corrected hand is nearer its true orientation, and the median orientation error.
+
+Variants (``;``-separated; each a name and ``key=value`` settings):
+
+- ``base``: the captured inputs as they are;
+- ``trueglove``: the measured hand rebuilt from the TRUE glove angles at the measured hand
+  pose (the glove's noise and calibration error removed, the tracker's error kept);
+- ``truecontacts``: only the segments the true hand touches (within 2 mm) are drawn to the
+  object (the weights of the others set to 0);
+- ``both``: the two together (an oracle no analysis has: what the contacts could give);
+- ``noafter``: the pose after the task not used;
+- settings: any ``SearchConfig.estimate_*`` field without its prefix (``prior_deg=7``).
+
+The second look's evidence (its start) comes from the captured first look, so a variant that
+changes the first look is approximated; bench/bench_accuracy.py measures the pipeline.
+Development seeds only (BENCHMARKS.md names them).
+
+    PYTHONPATH=src .venv/bin/python tools/tuning/oracle_reorient.py --root DIR --cache C.pkl \
+        --variants "base;base prior_deg=7;both prior_deg=7"
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+import pickle
+import statistics
+import sys
+
+import numpy as np
+
+from grasptrace import grasp as grasp_mod
+from grasptrace import pipeline
+from grasptrace.config import Config
+from grasptrace.hand import GLOVE18_COLUMNS, segments_from_glove
+from grasptrace.io import load_recording
+from grasptrace.proximity import segment_surface_distances
+from grasptrace.transforms import rotation_angle, transform_from_pos_quat_wxyz
+
+
+def _capture_one(bundle: pathlib.Path) -> dict:
+    calls: dict[int, dict] = {}
+    real_at, real_rg = pipeline.grasp_at_frame, grasp_mod.recognize_grasp
+
+    def spy_at(track, k, object_W, **kw):
+        cfg = kw.get("config") or grasp_mod.GraspConfig()
+        half = grasp_mod._average_half_window(track, cfg)
+        T, _ = track.averaged_pose_at(k, half)
+        idx = track._window(k, half)
+        glove = None
+        if track.glove_rad is not None:
+            glove = track.glove_rad[idx].mean(axis=0) if idx is not None else track.glove_rad[k]
+        box: dict = {}
+
+        def spy_rg(seg, pivot, obj, **more):
+            box.update(seg=seg, pivot=pivot, kw=more)
+            return real_rg(seg, pivot, obj, **more)
+
+        grasp_mod.recognize_grasp = spy_rg
+        try:
+            g = real_at(track, k, object_W, **kw)
+        finally:
+            grasp_mod.recognize_grasp = real_rg
+        # the last look per grasp frame is the one the analysis keeps
+        calls[k] = dict(t=float(track.t[k]), T=T, glove=glove, model=track.model,
+                        object_W=object_W, rg=box)  # fmt: skip
+        return g
+
+    pipeline.grasp_at_frame = spy_at
+    try:
+        rec = load_recording(bundle)
+        pipeline.analyze(rec, Config())
+    finally:
+        pipeline.grasp_at_frame = real_at
+    return {"bundle": str(bundle), "calls": list(calls.values()), "truth": rec.truth}
+
+
+def _row_at(path: pathlib.Path, t: float) -> np.ndarray:
+    a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return a[int(np.clip(np.searchsorted(a[:, 0], t), 0, len(a) - 1))]
+
+
+def entries(captured: list[dict]):
+    """One dict per captured grasp matched to a true subtask within 1 s."""
+    for r in captured:
+        b = pathlib.Path(r["bundle"])
+        header = (b / "truth" / "glove.csv").read_text().split("\n", 1)[0].split(",")[1:]
+        order = [header.index(c) for c in GLOVE18_COLUMNS]
+        for c in r["calls"]:
+            if "seg" not in c["rg"]:
+                continue  # the hand was not at the object: no chain was run
+            ts = min(r["truth"]["subtasks"], key=lambda s: abs(s["grasp_time"] - c["t"]))
+            if abs(ts["grasp_time"] - c["t"]) > 1.0:
+                continue
+            h = _row_at(b / "truth" / "hand.csv", c["t"])
+            yield {
+                "bundle": b.name, "leaf": ts["grasp"], "cls": ts["grasp_class"], "c": c,
+                "T_true": transform_from_pos_quat_wxyz(h[1:4], h[4:8]),
+                "glove_true": np.radians(_row_at(b / "truth" / "glove.csv", c["t"])[1:][order]),
+            }  # fmt: skip
+
+
+def run(e: dict, variant: str, settings: dict) -> tuple:
+    """(label, error before, error after) in degrees for one grasp under a variant."""
+    c, kw = e["c"], dict(e["c"]["rg"]["kw"])
+    seg = c["rg"]["seg"]
+    search = kw["search"]
+    if variant in ("trueglove", "both"):
+        seg = segments_from_glove(e["glove_true"][None], c["T"][None], c["model"])[1]
+    if variant in ("truecontacts", "both"):
+        true_seg = segments_from_glove(e["glove_true"][None], e["T_true"][None], c["model"])[1]
+        d = segment_surface_distances(true_seg, c["object_W"].points)[0]
+        touching = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=-1) < 0.002
+        search = dataclasses.replace(search, weights=tuple(search.weight_array * touching))
+    if variant == "noafter":
+        kw["after"] = None
+    if settings:
+        search = dataclasses.replace(search, **{f"estimate_{k}": v for k, v in settings.items()})
+    kw["search"] = search
+    g = grasp_mod.recognize_grasp(seg, c["rg"]["pivot"], c["object_W"], **kw)
+    E = c["T"][:3, :3] @ e["T_true"][:3, :3].T  # the measured hand's error in W
+    before = float(np.degrees(rotation_angle(E)))
+    after = float(np.degrees(rotation_angle(g.T_W_correction[:3, :3] @ E)))
+    return g.label, before, after
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", required=True, help="folder of simulated recordings")
+    ap.add_argument("--cache", required=True, help="pickle of the captured inputs")
+    ap.add_argument("--variants", default="base;both")
+    args = ap.parse_args(argv)
+    cache = pathlib.Path(args.cache)
+    if cache.exists():
+        captured = pickle.loads(cache.read_bytes())
+    else:
+        root = pathlib.Path(args.root)
+        bundles = sorted(p for p in root.iterdir() if (p / "recording.toml").exists())
+        captured = []
+        for i, b in enumerate(bundles):
+            print(f"[{i + 1}/{len(bundles)}] {b.name}", file=sys.stderr, flush=True)
+            captured.append(_capture_one(b))
+        cache.write_bytes(pickle.dumps(captured))
+    es = list(entries(captured))
+    print(f"{len(es)} grasps from {len(captured)} recordings")
+    for text in args.variants.split(";"):
+        name, *kv = text.split()
+        settings = {k: float(v) for k, v in (p.split("=") for p in kv)}
+        leaf = cls = closer = within = 0
+        before, after = [], []
+        for e in es:
+            label, b, a = run(e, name, settings)
+            leaf += (label.id if label is not None else "none") == e["leaf"]
+            cls += (label.grasp_class if label is not None else None) == e["cls"]
+            closer += a < b
+            within += a <= 3.0
+            before.append(b)
+            after.append(a)
+        n = len(es)
+        print(f"{text:44s} leaf {leaf}/{n}  power/precision {cls}/{n}  closer {closer}/{n}  "
+              f"error median {statistics.median(before):.2f} -> {statistics.median(after):.2f}° "
+              f" within 3°: {within}/{n}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
