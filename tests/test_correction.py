@@ -127,7 +127,10 @@ def test_a_tilt_into_the_table_is_estimated(deg):
 def test_without_an_error_the_estimate_stays_near_the_identity():
     seg, pivot, table, _, _ = hand_on_plane(gap=0.001)
     res = estimate_correction(seg, pivot, table)
-    assert res.angle_deg < 1.0
+    # The contact term draws the segments held 1 mm off onto the plane: a tilt of about a
+    # degree, which the prior bounds (1.18° at the 7° prior, 0.59° at the former 5°).
+    assert res.angle_deg < 1.5
+    assert res.penetration_after <= 0.001
     assert res.cost_after <= res.cost_before
 
 
@@ -386,7 +389,7 @@ def test_accept_constrains_the_estimate_to_the_accepted_rotations():
         return np.degrees(np.linalg.norm(W, axis=1)) >= 4.0 - 1e-9
 
     res = estimate_correction(seg, pivot, table, accept=accept)
-    assert free.angle_deg < 1.0
+    assert free.angle_deg < 1.5  # as in test_without_an_error_the_estimate_stays_near_...
     assert 4.0 - 1e-9 <= res.angle_deg < 5.0
     assert res.cost_after >= free.cost_after
     assert not res.warnings

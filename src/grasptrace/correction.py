@@ -86,11 +86,23 @@ class CorrectionConfig:
     1 cm, tau 1 mm gave 80.3 % leaf; tau 2 mm 83.3 %; tau 2 mm with prior 5° and radius 7 mm
     84.8 % (the paper's search 83.3 %), the corrected hand closer to the truth in 86 % of the
     grasps (search 53 %). Priors 4-9°, radii 7-15 mm and tau 0.5-3 mm all gave 79-85 %.
+    The prior was widened from 5° to 7° on the development suites 9100000+, 9200000+,
+    9400000+ (penetrating) and 9300000+ (metal) (``tools/tuning/oracle_reorient.py``,
+    BENCHMARKS.md, issue 16, tenth session): at 5° the estimate stopped short of the true
+    correction in 68 of 70 grasps of 9400000+ and 62 of 68 of 9200000+ (median 0.65 and 0.60
+    of its length), and the energy at the truth was higher than at the estimate mostly by
+    the prior's term.
 
     Attributes
     ----------
     prior_deg : float
-        Std of the tracker's orientation error per axis, degrees [ours: the paper's 3-12°].
+        Width of the Gaussian prior on the tracker's orientation error per axis, degrees
+        [ours: the paper's 3-12°, whose spread per axis is about 4.6°. The prior is wider than
+        that because the contact term is not a calibrated likelihood (each segment's cost is
+        truncated, and the glove's calibration errors of about 1° per joint move the contacts
+        by millimetres): with the spread itself as the prior, the least energy lies well
+        short of the true correction. At 7° it stops at a median 0.70 and 0.72 of the true
+        correction's length on the two suites].
     max_deg : float
         Largest correction considered, degrees.
     contact_radius : float
@@ -117,7 +129,7 @@ class CorrectionConfig:
         per sample, averaged over the frames that make the prediction, and 3DTM's].
     """
 
-    prior_deg: float = 5.0
+    prior_deg: float = 7.0
     max_deg: float = 15.0
     contact_radius: float = 0.007
     penetration_scale: float = 0.002
