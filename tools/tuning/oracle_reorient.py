@@ -1,11 +1,12 @@
 """Tuning scratch for issue 16: what limits the tracker-error estimate's orientation error.
 
-Runs ``analyze`` once per simulated recording (the configuration's default, the estimate) and
-captures, for each subtask's last look of Pass 2, what ``recognize_grasp`` was given (the
-averaged measured hand, the pivot, the localized object, the pose-after evidence, ...), the
-averaged glove angles, and the truth at that frame (hand pose, glove angles). Then re-runs
-only ``recognize_grasp`` under variants and prints leaf and power/precision accuracy, how
-often the corrected hand is nearer its true orientation, and the median orientation error.
+Runs ``analyze`` once per simulated recording (the configuration's default, the estimate,
+with ``--capture`` settings applied) and captures, for each subtask's last look of Pass 2,
+what ``recognize_grasp`` was given (the averaged measured hand, the pivot, the localized
+object, the pose-after evidence, ...), the averaged glove angles, and the truth at that frame
+(hand pose, glove angles). Then re-runs only ``recognize_grasp`` under variants and prints
+leaf and power/precision accuracy, how often the corrected hand is nearer its true
+orientation, and the median orientation error.
 
 Variants (``;``-separated; each a name and ``key=value`` settings):
 
@@ -23,7 +24,10 @@ changes the first look is approximated; bench/bench_accuracy.py measures the pip
 Development seeds only (BENCHMARKS.md names them).
 
     PYTHONPATH=src .venv/bin/python tools/tuning/oracle_reorient.py --root DIR --cache C.pkl \
-        --variants "base;base prior_deg=7;both prior_deg=7"
+        --capture "prior_deg=5" --variants "base;base prior_deg=7;both prior_deg=7"
+
+(BENCHMARKS.md's tenth-session table of issue 16 was captured with ``--capture
+"prior_deg=5"``, the default then.)
 """
 
 from __future__ import annotations
@@ -46,7 +50,12 @@ from grasptrace.proximity import segment_surface_distances
 from grasptrace.transforms import rotation_angle, transform_from_pos_quat_wxyz
 
 
-def _capture_one(bundle: pathlib.Path) -> dict:
+def _settings(text: str) -> dict:
+    """``key=value ...`` as ``SearchConfig.estimate_*`` settings."""
+    return {f"estimate_{k}": float(v) for k, v in (p.split("=") for p in text.split())}
+
+
+def _capture_one(bundle: pathlib.Path, config: Config) -> dict:
     calls: dict[int, dict] = {}
     real_at, real_rg = pipeline.grasp_at_frame, grasp_mod.recognize_grasp
 
@@ -77,7 +86,7 @@ def _capture_one(bundle: pathlib.Path) -> dict:
     pipeline.grasp_at_frame = spy_at
     try:
         rec = load_recording(bundle)
-        pipeline.analyze(rec, Config())
+        pipeline.analyze(rec, config)
     finally:
         pipeline.grasp_at_frame = real_at
     return {"bundle": str(bundle), "calls": list(calls.values()), "truth": rec.truth}
@@ -123,7 +132,7 @@ def run(e: dict, variant: str, settings: dict) -> tuple:
     if variant == "noafter":
         kw["after"] = None
     if settings:
-        search = dataclasses.replace(search, **{f"estimate_{k}": v for k, v in settings.items()})
+        search = dataclasses.replace(search, **settings)
     kw["search"] = search
     g = grasp_mod.recognize_grasp(seg, c["rg"]["pivot"], c["object_W"], **kw)
     E = c["T"][:3, :3] @ e["T_true"][:3, :3].T  # the measured hand's error in W
@@ -137,6 +146,7 @@ def main(argv=None) -> int:
     ap.add_argument("--root", required=True, help="folder of simulated recordings")
     ap.add_argument("--cache", required=True, help="pickle of the captured inputs")
     ap.add_argument("--variants", default="base;both")
+    ap.add_argument("--capture", default="", help="estimate settings of the captured analysis")
     args = ap.parse_args(argv)
     cache = pathlib.Path(args.cache)
     if cache.exists():
@@ -144,16 +154,20 @@ def main(argv=None) -> int:
     else:
         root = pathlib.Path(args.root)
         bundles = sorted(p for p in root.iterdir() if (p / "recording.toml").exists())
+        base = Config()
+        config = dataclasses.replace(
+            base, search=dataclasses.replace(base.search, **_settings(args.capture))
+        )
         captured = []
         for i, b in enumerate(bundles):
             print(f"[{i + 1}/{len(bundles)}] {b.name}", file=sys.stderr, flush=True)
-            captured.append(_capture_one(b))
+            captured.append(_capture_one(b, config))
         cache.write_bytes(pickle.dumps(captured))
     es = list(entries(captured))
     print(f"{len(es)} grasps from {len(captured)} recordings")
     for text in args.variants.split(";"):
-        name, *kv = text.split()
-        settings = {k: float(v) for k, v in (p.split("=") for p in kv)}
+        name, _, rest = text.strip().partition(" ")
+        settings = _settings(rest)
         leaf = cls = closer = within = 0
         before, after = [], []
         for e in es:
