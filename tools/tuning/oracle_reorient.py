@@ -19,6 +19,17 @@ Variants (``;``-separated; each a name and ``key=value`` settings):
 - ``noafter``: the pose after the task not used;
 - settings: any ``SearchConfig.estimate_*`` field without its prefix (``prior_deg=7``).
 
+``--decompose`` also splits each variant's remaining error (the rotation from the true hand
+to the corrected one, a rotation vector in W) along the directions the true contacts
+constrain: for each segment the true hand touches, the nearest object point p and its normal
+n give the row (p - pivot) x n (a small rotation w about the pivot moves p along n by
+w . ((p - pivot) x n)); the eigenvectors of the rows' sum of outer products order the
+directions from most to least constrained. It prints the median error in the directions
+whose eigenvalue is at least 1 % and at least 10 % of the largest, the median error in the
+directions below 1 % (those the contacts leave nearly free: a rotation about the line from
+the pivot to a ball's centre), and the quartiles of the least eigenvalue's fraction. One point
+per touching segment: a phalanx lying along a stick constrains more than this counts.
+
 The second look's evidence (its start) comes from the captured first look, so a variant that
 changes the first look is approximated; bench/bench_accuracy.py measures the pipeline.
 Development seeds only (BENCHMARKS.md names them).
@@ -40,6 +51,7 @@ import statistics
 import sys
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from grasptrace import grasp as grasp_mod
 from grasptrace import pipeline
@@ -117,8 +129,29 @@ def entries(captured: list[dict]):
             }  # fmt: skip
 
 
+TAUS = (0.01, 0.1)  # eigenvalue fractions of the largest: "constrained" directions
+
+
+def contact_directions(e: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """Eigenvalues (3,) decreasing and eigenvectors (3, 3) as columns of the true contacts'
+    rotation constraints about the pivot (see ``--decompose``); None without two contacts."""
+    c = e["c"]
+    true_seg = segments_from_glove(e["glove_true"][None], e["T_true"][None], c["model"])[1]
+    d = segment_surface_distances(true_seg, c["object_W"].points)[0]  # (16, m)
+    d = np.where(np.isfinite(d), d, np.inf)
+    touching = d.min(axis=-1) < 0.002
+    if touching.sum() < 2:
+        return None
+    k = d[touching].argmin(axis=-1)
+    p, n = c["object_W"].points[k], c["object_W"].normals[k]
+    a = np.cross(p - np.asarray(c["rg"]["pivot"], dtype=float), n)
+    lam, vec = np.linalg.eigh(a.T @ a)
+    return lam[::-1], vec[:, ::-1]
+
+
 def run(e: dict, variant: str, settings: dict) -> tuple:
-    """(label, error before, error after) in degrees for one grasp under a variant."""
+    """(label, error before, error after, remaining error's rotation vector in W, rad) for
+    one grasp under a variant (errors in degrees)."""
     c, kw = e["c"], dict(e["c"]["rg"]["kw"])
     seg = c["rg"]["seg"]
     search = kw["search"]
@@ -137,8 +170,9 @@ def run(e: dict, variant: str, settings: dict) -> tuple:
     g = grasp_mod.recognize_grasp(seg, c["rg"]["pivot"], c["object_W"], **kw)
     E = c["T"][:3, :3] @ e["T_true"][:3, :3].T  # the measured hand's error in W
     before = float(np.degrees(rotation_angle(E)))
-    after = float(np.degrees(rotation_angle(g.T_W_correction[:3, :3] @ E)))
-    return g.label, before, after
+    residual = g.T_W_correction[:3, :3] @ E
+    after = float(np.degrees(rotation_angle(residual)))
+    return g.label, before, after, Rotation.from_matrix(residual).as_rotvec()
 
 
 def main(argv=None) -> int:
@@ -147,6 +181,11 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", required=True, help="pickle of the captured inputs")
     ap.add_argument("--variants", default="base;both")
     ap.add_argument("--capture", default="", help="estimate settings of the captured analysis")
+    ap.add_argument(
+        "--decompose",
+        action="store_true",
+        help="split the remaining error along the contacts' constrained directions",
+    )
     args = ap.parse_args(argv)
     cache = pathlib.Path(args.cache)
     if cache.exists():
@@ -165,13 +204,23 @@ def main(argv=None) -> int:
         cache.write_bytes(pickle.dumps(captured))
     es = list(entries(captured))
     print(f"{len(es)} grasps from {len(captured)} recordings")
+    dirs = [contact_directions(e) for e in es] if args.decompose else None
     for text in args.variants.split(";"):
         name, _, rest = text.strip().partition(" ")
         settings = _settings(rest)
         leaf = cls = closer = within = 0
-        before, after = [], []
-        for e in es:
-            label, b, a = run(e, name, settings)
+        before, after, along, ratio = [], [], [], []
+        outside = [[] for _ in TAUS]
+        for i, e in enumerate(es):
+            label, b, a, r = run(e, name, settings)
+            if dirs is not None and dirs[i] is not None:
+                lam, vec = dirs[i]
+                w = vec.T @ r  # components, most constrained first
+                rel = lam / lam[0]
+                for tau, out in zip(TAUS, outside, strict=True):
+                    out.append(float(np.degrees(np.linalg.norm(w[rel >= tau]))))
+                along.append(float(np.degrees(np.linalg.norm(w[rel < TAUS[0]]))))
+                ratio.append(float(rel[2]))
             leaf += (label.id if label is not None else "none") == e["leaf"]
             cls += (label.grasp_class if label is not None else None) == e["cls"]
             closer += a < b
@@ -182,6 +231,16 @@ def main(argv=None) -> int:
         print(f"{text:44s} leaf {leaf}/{n}  power/precision {cls}/{n}  closer {closer}/{n}  "
               f"error median {statistics.median(before):.2f} -> {statistics.median(after):.2f}° "
               f" within 3°: {within}/{n}")  # fmt: skip
+        if ratio:
+            parts = ", ".join(
+                f"eigenvalue >= {tau:g} of the largest {statistics.median(o):.2f}°"
+                for tau, o in zip(TAUS, outside, strict=True)
+            )
+            q = np.percentile(ratio, [25, 50, 75])
+            print(f"{'':44s} {len(ratio)} with two or more true contacts: error median in the "
+                  f"directions with {parts}; in those below {TAUS[0]:g}: "
+                  f"{statistics.median(along):.2f}°; least/largest eigenvalue quartiles "
+                  f"{q[0]:.3f} {q[1]:.3f} {q[2]:.3f}")  # fmt: skip
     return 0
 
 
