@@ -28,7 +28,10 @@ directions from most to least constrained. It prints the median error in the dir
 whose eigenvalue is at least 1 % and at least 10 % of the largest, the median error in the
 directions below 1 % (those the contacts leave nearly free: a rotation about the line from
 the pivot to a ball's centre), and the quartiles of the least eigenvalue's fraction. One point
-per touching segment: a phalanx lying along a stick constrains more than this counts.
+per touching segment: a phalanx lying along a stick constrains more than this counts. For
+the grasps with the pose-after evidence it prints how much the object turned over the hold,
+the evidence's RMS at the true correction (its noise) and its sensitivity to the correction
+about the truth per direction (mm of RMS per degree).
 
 The second look's evidence (its start) comes from the captured first look, so a variant that
 changes the first look is approximated; bench/bench_accuracy.py measures the pipeline.
@@ -149,6 +152,29 @@ def contact_directions(e: dict) -> tuple[np.ndarray, np.ndarray] | None:
     return lam[::-1], vec[:, ::-1]
 
 
+def after_sensitivity(e: dict) -> tuple[float, float, np.ndarray] | None:
+    """For a grasp with the pose-after evidence: the object's rotation over the hold as
+    measured (deg), the evidence's RMS at the true correction (m), and its sensitivities
+    (3,) about the truth, least first, in m of RMS per degree (the square roots of the
+    eigenvalues of the RMS²'s Hessian by central differences over 1°). None without it."""
+    c = e["c"]
+    after = c["rg"]["kw"].get("after")
+    if after is None:
+        return None
+    E = c["T"][:3, :3] @ e["T_true"][:3, :3].T
+    w0 = Rotation.from_matrix(E.T).as_rotvec()  # the true correction
+    pivot = np.asarray(c["rg"]["pivot"], dtype=float)
+    h = np.radians(1.0)
+    steps = h * np.eye(3)
+    sq = [[after.rms(np.array([w0 + si + sj, w0 + si - sj, w0 - si + sj, w0 - si - sj]), pivot)
+           ** 2 for sj in steps] for si in steps]  # fmt: skip
+    H = np.array([[(q[0] - q[1] - q[2] + q[3]) / (4 * h * h) for q in row] for row in sq])
+    lam = np.clip(np.linalg.eigvalsh(H / 2), 0.0, None)  # RMS² ≈ dwᵀ (H/2) dw near the truth
+    moved = after.T_W_O_moved[:3, :3] @ after.T_W_O_grasp[:3, :3].T
+    rms0 = float(after.rms(w0[None], pivot)[0])
+    return float(np.degrees(rotation_angle(moved))), rms0, np.sqrt(lam) * h
+
+
 def run(e: dict, variant: str, settings: dict) -> tuple:
     """(label, error before, error after, remaining error's rotation vector in W, rad) for
     one grasp under a variant (errors in degrees)."""
@@ -205,14 +231,29 @@ def main(argv=None) -> int:
     es = list(entries(captured))
     print(f"{len(es)} grasps from {len(captured)} recordings")
     dirs = [contact_directions(e) for e in es] if args.decompose else None
+    sens_all: list = [None] * len(es)
+    if args.decompose:
+        sens_all = [after_sensitivity(e) for e in es]
+        sens = [x for x in sens_all if x is not None]
+        if sens:
+            q = lambda v: " ".join(f"{x:.2f}" for x in np.percentile(v, [25, 50, 75]))  # noqa: E731
+            print(f"{len(sens)} with the pose-after evidence: the object's measured rotation over "
+                  f"the hold quartiles {q([x[0] for x in sens])}°; the evidence's RMS at the true "
+                  f"correction {q([1e3 * x[1] for x in sens])} mm; its sensitivity about the "
+                  f"truth, least / middle / most direction, mm per degree: "
+                  f"{q([1e3 * x[2][0] for x in sens])} / {q([1e3 * x[2][1] for x in sens])} / "
+                  f"{q([1e3 * x[2][2] for x in sens])}")  # fmt: skip
     for text in args.variants.split(";"):
         name, _, rest = text.strip().partition(" ")
         settings = _settings(rest)
         leaf = cls = closer = within = 0
         before, after, along, ratio = [], [], [], []
         outside = [[] for _ in TAUS]
+        turned = []  # (the object's rotation over the hold, deg; the error after, deg)
         for i, e in enumerate(es):
             label, b, a, r = run(e, name, settings)
+            if sens_all[i] is not None:
+                turned.append((sens_all[i][0], a))
             if dirs is not None and dirs[i] is not None:
                 lam, vec = dirs[i]
                 w = vec.T @ r  # components, most constrained first
@@ -231,6 +272,13 @@ def main(argv=None) -> int:
         print(f"{text:44s} leaf {leaf}/{n}  power/precision {cls}/{n}  closer {closer}/{n}  "
               f"error median {statistics.median(before):.2f} -> {statistics.median(after):.2f}° "
               f" within 3°: {within}/{n}")  # fmt: skip
+        if turned:
+            mid = statistics.median(t for t, _ in turned)
+            lo = [a for t, a in turned if t < mid]
+            hi = [a for t, a in turned if t >= mid]
+            print(f"{'':44s} with the pose-after evidence, error median where the object "
+                  f"turned less / more than {mid:.1f}° over the hold: "
+                  f"{statistics.median(lo):.2f}° / {statistics.median(hi):.2f}°")  # fmt: skip
         if ratio:
             parts = ", ".join(
                 f"eigenvalue >= {tau:g} of the largest {statistics.median(o):.2f}°"
