@@ -210,7 +210,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--decompose",
         action="store_true",
-        help="split the remaining error along the contacts' constrained directions",
+        help="split the remaining error by what the true contacts and the pose after see",
     )
     args = ap.parse_args(argv)
     cache = pathlib.Path(args.cache)
