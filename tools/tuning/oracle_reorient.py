@@ -135,14 +135,26 @@ def entries(captured: list[dict]):
 TAUS = (0.01, 0.1)  # eigenvalue fractions of the largest: "constrained" directions
 
 
+def measured_error(e: dict) -> np.ndarray:
+    """(3, 3) the measured hand's orientation error in W (measured = error @ true)."""
+    return e["c"]["T"][:3, :3] @ e["T_true"][:3, :3].T
+
+
+def true_distances(e: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Surface distances (16, m) from the object points to the TRUE hand's segments (inf
+    where undefined) and which segments touch (16,) bool: within 2 mm."""
+    c = e["c"]
+    true_seg = segments_from_glove(e["glove_true"][None], e["T_true"][None], c["model"])[1]
+    d = segment_surface_distances(true_seg, c["object_W"].points)[0]
+    d = np.where(np.isfinite(d), d, np.inf)
+    return d, d.min(axis=-1) < 0.002
+
+
 def contact_directions(e: dict) -> tuple[np.ndarray, np.ndarray] | None:
     """Eigenvalues (3,) decreasing and eigenvectors (3, 3) as columns of the true contacts'
     rotation constraints about the pivot (see ``--decompose``); None without two contacts."""
     c = e["c"]
-    true_seg = segments_from_glove(e["glove_true"][None], e["T_true"][None], c["model"])[1]
-    d = segment_surface_distances(true_seg, c["object_W"].points)[0]  # (16, m)
-    d = np.where(np.isfinite(d), d, np.inf)
-    touching = d.min(axis=-1) < 0.002
+    d, touching = true_distances(e)
     if touching.sum() < 2:
         return None
     k = d[touching].argmin(axis=-1)
@@ -161,8 +173,7 @@ def after_sensitivity(e: dict) -> tuple[float, float, np.ndarray] | None:
     after = c["rg"]["kw"].get("after")
     if after is None:
         return None
-    E = c["T"][:3, :3] @ e["T_true"][:3, :3].T
-    w0 = Rotation.from_matrix(E.T).as_rotvec()  # the true correction
+    w0 = Rotation.from_matrix(measured_error(e).T).as_rotvec()  # the true correction
     pivot = np.asarray(c["rg"]["pivot"], dtype=float)
     h = np.radians(1.0)
     steps = h * np.eye(3)
@@ -184,9 +195,7 @@ def run(e: dict, variant: str, settings: dict) -> tuple:
     if variant in ("trueglove", "both"):
         seg = segments_from_glove(e["glove_true"][None], c["T"][None], c["model"])[1]
     if variant in ("truecontacts", "both"):
-        true_seg = segments_from_glove(e["glove_true"][None], e["T_true"][None], c["model"])[1]
-        d = segment_surface_distances(true_seg, c["object_W"].points)[0]
-        touching = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=-1) < 0.002
+        _, touching = true_distances(e)
         search = dataclasses.replace(search, weights=tuple(search.weight_array * touching))
     if variant == "noafter":
         kw["after"] = None
@@ -194,7 +203,7 @@ def run(e: dict, variant: str, settings: dict) -> tuple:
         search = dataclasses.replace(search, **settings)
     kw["search"] = search
     g = grasp_mod.recognize_grasp(seg, c["rg"]["pivot"], c["object_W"], **kw)
-    E = c["T"][:3, :3] @ e["T_true"][:3, :3].T  # the measured hand's error in W
+    E = measured_error(e)
     before = float(np.degrees(rotation_angle(E)))
     residual = g.T_W_correction[:3, :3] @ E
     after = float(np.degrees(rotation_angle(residual)))
@@ -230,10 +239,9 @@ def main(argv=None) -> int:
         cache.write_bytes(pickle.dumps(captured))
     es = list(entries(captured))
     print(f"{len(es)} grasps from {len(captured)} recordings")
-    dirs = [contact_directions(e) for e in es] if args.decompose else None
-    sens_all: list = [None] * len(es)
+    dirs = [contact_directions(e) if args.decompose else None for e in es]
+    sens_all = [after_sensitivity(e) if args.decompose else None for e in es]
     if args.decompose:
-        sens_all = [after_sensitivity(e) for e in es]
         sens = [x for x in sens_all if x is not None]
         if sens:
             q = lambda v: " ".join(f"{x:.2f}" for x in np.percentile(v, [25, 50, 75]))  # noqa: E731
@@ -254,7 +262,7 @@ def main(argv=None) -> int:
             label, b, a, r = run(e, name, settings)
             if sens_all[i] is not None:
                 turned.append((sens_all[i][0], a))
-            if dirs is not None and dirs[i] is not None:
+            if dirs[i] is not None:
                 lam, vec = dirs[i]
                 w = vec.T @ r  # components, most constrained first
                 rel = lam / lam[0]
